@@ -1,0 +1,67 @@
+"""``robotkit envs`` and ``robotkit rollout``: see the twins move before training."""
+
+from __future__ import annotations
+
+import click
+
+from robotkit.envs import ENV_IDS
+from robotkit.robots import get_robot, robot_names
+from robotkit.rollout import RolloutPolicy, run_rollout
+
+
+@click.command()
+def envs() -> None:
+    """List the robots and their Gymnasium env ids."""
+    for name in robot_names():
+        ids = [env_id for env_id, (robot, _) in ENV_IDS.items() if robot == name]
+        try:
+            spec = get_robot(name)
+        except ImportError:
+            continue
+        period_ms = spec.control_period_s * 1000
+        click.echo(
+            f"{name:10s} obs {spec.observation_dim}, actions {spec.action_dim}"
+            f"{f' (or {len(spec.discrete_actions)} discrete)' if spec.discrete_actions else ''},"
+            f" {period_ms:g} ms steps, {spec.max_episode_steps} steps/episode"
+        )
+        for env_id in ids:
+            click.echo(f"    {env_id}")
+
+
+@click.command()
+@click.argument("robot", type=click.Choice(robot_names()))
+@click.option(
+    "--policy",
+    default="random",
+    show_default=True,
+    help="'random', 'zero', or a path to an exported policy.onnx.",
+)
+@click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--discrete", is_flag=True, help="Use the robot's discrete action mode.")
+@click.option("--device", default="twin", show_default=True, help="twin, mqtt://..., serial://...")
+@click.option(
+    "--video",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the first episode's frames (.mp4/.gif, or a folder of PNGs if no encoder).",
+)
+def rollout(
+    robot: str,
+    policy: str,
+    episodes: int,
+    seed: int,
+    discrete: bool,
+    device: str,
+    video: str | None,
+) -> None:
+    """Run a policy on ROBOT and print each episode's return and safety trips."""
+    try:
+        chosen = RolloutPolicy.parse(policy)
+        for result in run_rollout(robot, chosen, episodes, seed, discrete, device, video):
+            click.echo(
+                f"episode {result.episode}: return {result.episode_return:9.2f}  "
+                f"steps {result.steps}  safety trips {result.safety_trips}"
+            )
+    except (ValueError, FileNotFoundError) as error:
+        raise click.ClickException(str(error)) from error

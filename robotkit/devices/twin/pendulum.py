@@ -1,0 +1,167 @@
+"""The pendulum twin: MuJoCo plant + the virtual pendulum MCU, stepped in lockstep."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robotkit.devices.base import Action, Reading
+from robotkit.devices.twin.plant import MujocoPlant
+from robotkit.devices.twin.realism import TwinRealism
+from robotkit.mcu.pendulum import PendulumMcu, PendulumMcuConfig
+from robotkit.robots.pendulum import ARM_RANGE_RAD, PENDULUM
+
+SERVO_STOP_S = 2.0
+"""Between episodes the servo stops for this long, leaving the pendulum swinging."""
+
+_TWO_PI = 2.0 * math.pi
+
+
+class PendulumTwin:
+    """Behaves as a pendulum board does, with the MuJoCo plant in place of the hardware.
+
+    One :meth:`step` is one control period: the action reaches the MCU after the (jittered)
+    latency, the MCU filters it and moves the servo, and the period ends with a stream tick
+    whose reading the MCU derives from quantised, noisy sensors over measured time.
+    """
+
+    spec = PENDULUM
+
+    def __init__(
+        self,
+        discrete: bool = False,
+        realism: TwinRealism | None = None,
+        mcu_config: PendulumMcuConfig | None = None,
+    ) -> None:
+        self.discrete = discrete
+        self.realism = realism or TwinRealism()
+        base = mcu_config or PendulumMcuConfig()
+        self.mcu_config = PendulumMcuConfig(
+            filter_alpha=base.filter_alpha,
+            encoder_counts=self.realism.encoder_counts,
+            arm_counts=self.realism.arm_counts,
+            arm_soft_limit=base.arm_soft_limit,
+            spin_limit_rev_s=base.spin_limit_rev_s,
+            watchdog_timeout_us=base.watchdog_timeout_us,
+        )
+        self.mcu = PendulumMcu(self.mcu_config)
+        self.plant = MujocoPlant("pendulum")
+        self._substeps = self.plant.substeps(PENDULUM.control_period_s)
+        self._arm_q = self.plant.joint_qpos_address("arm")
+        self._pendulum_q = self.plant.joint_qpos_address("pendulum")
+        self._pendulum_v = self.plant.joint_dof_address("pendulum")
+        self._arm_v = self.plant.joint_dof_address("arm")
+        self._delay_steps = self._steps_for(self.realism.observation_delay_s)
+        self._rng = np.random.default_rng()
+        self._seq = 0
+        self._ack_seq = -1
+        self._started = False
+
+    # -- physics getters (dm_control style: names, not indices) ---------------------------
+    def arm_angle(self) -> float:
+        return float(self.plant.data.qpos[self._arm_q])
+
+    def pendulum_angle(self) -> float:
+        """True pendulum angle from upright, wrapped to (-π, π]."""
+        angle = math.fmod(float(self.plant.data.qpos[self._pendulum_q]), _TWO_PI)
+        if angle > math.pi:
+            angle -= _TWO_PI
+        elif angle <= -math.pi:
+            angle += _TWO_PI
+        return angle
+
+    def pendulum_velocity_rev_s(self) -> float:
+        return float(self.plant.data.qvel[self._pendulum_v]) / _TWO_PI
+
+    def now_us(self) -> int:
+        return round(self.plant.data.time * 1e6)
+
+    # -- sensors --------------------------------------------------------------------------
+    def _read_encoder(self) -> int:
+        counts = self.realism.encoder_counts
+        exact = self.pendulum_angle() / _TWO_PI * counts
+        if self.realism.encoder_noise_counts:
+            exact += self._rng.normal(0.0, self.realism.encoder_noise_counts)
+        return round(exact) % counts
+
+    def _read_arm(self) -> int:
+        full = self.realism.arm_counts - 1
+        exact = (self.arm_angle() / ARM_RANGE_RAD + 1.0) / 2.0 * full
+        if self.realism.arm_noise_counts:
+            exact += self._rng.normal(0.0, self.realism.arm_noise_counts)
+        return min(full, max(0, round(exact)))
+
+    def _steps_for(self, seconds: float) -> int:
+        return min(self._substeps, max(0, round(seconds / self.plant.timestep_s)))
+
+    def _set_servo(self, command: float) -> None:
+        self.plant.data.ctrl[0] = command * ARM_RANGE_RAD
+
+    def _tick(self) -> Reading:
+        tick = self.mcu.tick(self.now_us(), self._read_encoder(), self._read_arm())
+        self._seq += 1
+        return Reading(
+            observation=np.asarray(tick.observation, dtype=np.float32),
+            device_time_us=self.now_us(),
+            seq=self._seq,
+            ack_seq=self._ack_seq,
+            safety=tick.safety,
+        )
+
+    # -- device interface ------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Reading:
+        """New episode. With a seed (or on the first reset) the plant starts afresh from a
+        seeded random state; otherwise from where the last episode left it. Either way the
+        servo then stops for 2 s of simulated time while the MCU keeps streaming."""
+        if seed is not None or not self._started:
+            self._rng = np.random.default_rng(seed)
+            self._randomise_state()
+            self._started = True
+        self._set_servo(self.mcu.stop_servo(self._read_arm()))
+        for _ in range(round(SERVO_STOP_S / PENDULUM.control_period_s) - 1):
+            self._tick_after(self._substeps)
+        self.mcu.release_servo(self.now_us())
+        return self._tick_after(self._substeps)
+
+    def _randomise_state(self) -> None:
+        self.plant.reset_to_keyframe("home")
+        data = self.plant.data
+        data.qpos[self._arm_q] = self._rng.uniform(-0.5, 0.5)
+        data.qpos[self._pendulum_q] = math.pi + self._rng.normal(0.0, 0.5)
+        data.qvel[self._pendulum_v] = self._rng.normal(0.0, 2.0)
+        data.ctrl[0] = data.qpos[self._arm_q]
+        self.mcu = PendulumMcu(self.mcu_config)
+        self._seq = 0
+        self._ack_seq = -1
+
+    def _tick_after(self, steps: int) -> Reading:
+        self.plant.step(steps)
+        return self._tick()
+
+    def step(self, action: Action) -> Reading:
+        latency = self.realism.action_latency_s
+        if self.realism.action_jitter_s:
+            jitter = self.realism.action_jitter_s
+            latency += self._rng.uniform(-jitter, jitter)
+        latency_steps = self._steps_for(latency)
+        self.plant.step(latency_steps)
+        if self.discrete:
+            command = self.mcu.on_discrete_action(int(action), self.now_us())
+        else:
+            command = self.mcu.on_action(float(np.asarray(action).reshape(-1)[0]), self.now_us())
+        self._set_servo(command)
+        self._ack_seq = self._seq
+        sample_steps = self._substeps - latency_steps - self._delay_steps
+        reading = self._tick_after(max(0, sample_steps))
+        self.plant.step(self._substeps - latency_steps - max(0, sample_steps))
+        return reading
+
+    def render(self) -> np.ndarray:
+        return self.plant.render()
+
+    def warnings(self) -> dict[str, int]:
+        return self.plant.warnings()
+
+    def close(self) -> None:
+        self.plant.close()

@@ -1,0 +1,64 @@
+"""The MuJoCo side of a twin: model loading, stepping, warnings and offscreen rendering."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from robotkit.paths import scene_path
+
+
+class MujocoPlant:
+    """One robot's physics, loaded from its ``scene.xml``."""
+
+    def __init__(self, robot: str) -> None:
+        self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot)))
+        self.data = mujoco.MjData(self.model)
+        self._renderer: mujoco.Renderer | None = None
+
+    @property
+    def timestep_s(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def substeps(self, period_s: float) -> int:
+        """Physics steps in one control period; the period must be a whole number of them."""
+        steps = round(period_s / self.timestep_s)
+        if steps < 1 or abs(steps * self.timestep_s - period_s) > 1e-9:
+            raise ValueError(
+                f"control period {period_s} s is not a whole number of {self.timestep_s} s steps"
+            )
+        return steps
+
+    def joint_qpos_address(self, joint: str) -> int:
+        return int(self.model.jnt_qposadr[self.model.joint(joint).id])
+
+    def joint_dof_address(self, joint: str) -> int:
+        return int(self.model.jnt_dofadr[self.model.joint(joint).id])
+
+    def reset_to_keyframe(self, name: str = "home") -> None:
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key(name).id)
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, count: int) -> None:
+        if count > 0:
+            mujoco.mj_step(self.model, self.data, nstep=count)
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far (name -> count); empty when the physics is healthy."""
+        raised = {}
+        for index, warning in enumerate(self.data.warning):
+            if warning.number:
+                raised[mujoco.mjtWarning(index).name] = int(warning.number)
+        return raised
+
+    def render(self, width: int = 320, height: int = 240, camera: str = "front") -> np.ndarray:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self._renderer.update_scene(self.data, camera=camera)
+        frame: np.ndarray = self._renderer.render()
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,127 @@
+"""One Gymnasium env for every robot and every device: spaces and reward from the spec."""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from robotkit.devices import Device, Reading, make_device
+from robotkit.mcu.core import SafetyFlag
+from robotkit.robots.base import RobotSpec
+
+TRIP_FLAGS = ~SafetyFlag.SERVO_STOP & SafetyFlag(0x7F)
+"""Safety bits that count as trips (the planned pause between episodes does not)."""
+
+
+class RobotEnv(gym.Env[np.ndarray, Any]):
+    """A robot behind the device interface; subclasses only pick the spec and action mode."""
+
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 16}
+
+    def __init__(
+        self,
+        spec: RobotSpec,
+        discrete: bool = False,
+        device: str | Device = "twin",
+        render_mode: str | None = None,
+        terminal_safety: SafetyFlag = SafetyFlag.NONE,
+        **device_options: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
+        if discrete and not spec.discrete_actions:
+            raise ValueError(f"{spec.name} has no discrete actions")
+        self.robot = spec
+        self.discrete = discrete
+        self.render_mode = render_mode
+        self.terminal_safety = terminal_safety
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / spec.control_period_s)}
+        self.observation_space = gym.spaces.Box(
+            spec.observation_low, spec.observation_high, dtype=np.float32
+        )
+        self.action_space: gym.spaces.Space[Any]
+        if discrete:
+            self.action_space = gym.spaces.Discrete(len(spec.discrete_actions))
+        else:
+            ones = np.ones(spec.action_dim, dtype=np.float32)
+            self.action_space = gym.spaces.Box(-ones, ones, dtype=np.float32)
+        if isinstance(device, str):
+            self.device = make_device(spec, device, discrete=discrete, **device_options)
+        else:
+            self.device = device
+        self._previous: np.ndarray | None = None
+        self._episode_trips = 0
+
+    def _observation(self, reading: Reading) -> np.ndarray:
+        clipped: np.ndarray = np.clip(
+            reading.observation, self.observation_space.low, self.observation_space.high
+        )
+        return clipped.astype(np.float32, copy=False)
+
+    def _checked_action(self, action: Any) -> Any:
+        if self.discrete:
+            value = np.asarray(action)
+            if value.shape not in ((), (1,)) or not np.issubdtype(value.dtype, np.integer):
+                raise ValueError(
+                    f"discrete action must be one integer in 0..{self.action_space.n - 1}, "  # type: ignore[attr-defined]
+                    f"got {action!r}"
+                )
+            index = int(value.reshape(()))
+            if not self.action_space.contains(index):
+                raise ValueError(f"discrete action {index} outside 0..{self.action_space.n - 1}")  # type: ignore[attr-defined]
+            return index
+        value = np.asarray(action, dtype=np.float32)
+        expected = self.action_space.shape
+        if value.shape != expected:
+            raise ValueError(f"action must have shape {expected}, got shape {value.shape}")
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"action must be finite, got {value}")
+        return np.clip(value, -1.0, 1.0)
+
+    def _info(self, reading: Reading, terms: dict[str, float]) -> dict[str, Any]:
+        trips = reading.safety & TRIP_FLAGS
+        self._episode_trips += int(bool(trips))
+        return {
+            **terms,
+            "safety_flags": int(reading.safety),
+            "safety": [flag.name for flag in SafetyFlag if flag and flag in reading.safety],
+            "safety_trip": bool(trips),
+            "episode_safety_trips": self._episode_trips,
+            "device_time_us": reading.device_time_us,
+            **reading.timing,
+        }
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        reading = self.device.reset(seed=seed)
+        self._episode_trips = 0
+        observation = self._observation(reading)
+        self._previous = observation
+        return observation, self._info(reading, {})
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._previous is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        reading = self.device.step(self._checked_action(action))
+        observation = self._observation(reading)
+        reward = self.robot.reward(observation, self._previous)
+        self._previous = observation
+        terminated = bool(reading.safety & self.terminal_safety)
+        return observation, reward.total, terminated, False, self._info(reading, dict(reward.terms))
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        if self.render_mode != "rgb_array":
+            return None
+        render = getattr(self.device, "render", None)
+        if render is None:
+            raise gym.error.Error("this device cannot render (only twins can)")
+        frame: np.ndarray = render()
+        return frame
+
+    def close(self) -> None:
+        self.device.close()
+        super().close()

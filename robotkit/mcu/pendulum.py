@@ -1,0 +1,167 @@
+"""The pendulum board: derive state, run the safety loop, filter the action.
+
+The firmware applies an action as soon as it arrives (:meth:`PendulumMcu.on_action`) and
+samples, derives and publishes on its own stream tick (:meth:`PendulumMcu.tick`). Safety
+bits raised in between are reported with the next observation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from robotkit.mcu.core import (
+    CommandWatchdog,
+    ExponentialFilter,
+    SafetyFlag,
+    apply_discrete_action,
+    counts_to_angle,
+    wrapped_count_delta,
+)
+from robotkit.robots.pendulum import (
+    ARM_RANGE_RAD,
+    ARM_SOFT_LIMIT,
+    ENCODER_COUNTS,
+    PENDULUM,
+    SPIN_LIMIT_REV_S,
+)
+
+ARM_ADC_COUNTS = 4096
+"""The servo's feedback potentiometer is read by a 12-bit ADC over its full travel."""
+
+HALTING = SafetyFlag.SPIN | SafetyFlag.WATCHDOG | SafetyFlag.SERVO_STOP
+"""While any of these is raised, actions are not applied and the servo holds."""
+
+
+@dataclass(frozen=True)
+class PendulumMcuConfig:
+    """Firmware settings of the pendulum board (the defaults are what it boots with)."""
+
+    filter_alpha: float = 0.5
+    """Exponential action filter coefficient, applied once per received action."""
+    encoder_counts: int = ENCODER_COUNTS
+    """Counts per revolution of the pendulum encoder."""
+    arm_counts: int = ARM_ADC_COUNTS
+    """ADC counts over the servo's full travel (2 · ARM_RANGE_RAD)."""
+    arm_soft_limit: float = ARM_SOFT_LIMIT
+    """Normalised servo command at which the safety loop halts the servo (end positions)."""
+    spin_limit_rev_s: float = SPIN_LIMIT_REV_S
+    """The servo halts while |ω| is at or above this."""
+    watchdog_timeout_us: int = 500_000
+    """No action for this long: the servo holds and the WATCHDOG flag is raised."""
+
+
+@dataclass(frozen=True)
+class PendulumTick:
+    """What one stream tick produced."""
+
+    observation: tuple[float, ...]
+    """The observation in ``PENDULUM`` layout."""
+    servo_command: float
+    """Normalised servo set point now applied, in [-1, 1]."""
+    safety: SafetyFlag
+    """Safety bits raised since the previous tick (or still in force)."""
+
+
+class PendulumMcu:
+    """One pendulum board's logic, fed with raw readings and device time in µs."""
+
+    def __init__(self, config: PendulumMcuConfig | None = None) -> None:
+        self.config = config or PendulumMcuConfig()
+        self.filter = ExponentialFilter(self.config.filter_alpha)
+        self.watchdog = CommandWatchdog(self.config.watchdog_timeout_us)
+        self.raw_command = 0.0
+        self.active = SafetyFlag.NONE  # halting conditions in force
+        self.pending = SafetyFlag.NONE  # bits to report with the next observation
+        self._previous: tuple[int, int, int] | None = None  # (time µs, encoder, arm counts)
+
+    # -- actions -------------------------------------------------------------------------
+    def on_action(self, value: float, now_us: int) -> float:
+        """Apply a continuous action in [-1, 1]; returns the servo set point."""
+        if not math.isfinite(value):
+            raise ValueError(f"action must be finite, got {value}")
+        self.watchdog.feed(now_us)
+        self.active &= ~SafetyFlag.WATCHDOG
+        if self.active & HALTING:
+            return self.filter.value
+        self.raw_command = min(1.0, max(-1.0, value))
+        return self._filtered_set_point()
+
+    def on_discrete_action(self, index: int, now_us: int) -> float:
+        """Apply one of the discrete actions (index into the table); returns the set point."""
+        table = PENDULUM.discrete_actions
+        if not 0 <= index < len(table):
+            raise ValueError(f"discrete action must be 0..{len(table) - 1}, got {index}")
+        command = apply_discrete_action(self.raw_command, table[index].command_delta)
+        return self.on_action(command, now_us)
+
+    def _filtered_set_point(self) -> float:
+        value = self.filter.update(self.raw_command)
+        limit = self.config.arm_soft_limit
+        if abs(value) > limit:
+            self.pending |= SafetyFlag.ARM_LIMIT
+            self.filter.value = math.copysign(limit, value)
+            self.raw_command = self.filter.value
+        return self.filter.value
+
+    # -- servo stop between episodes -----------------------------------------------------
+    def stop_servo(self, arm: int) -> float:
+        """Stop the servo where the arm is now (the pause between episodes)."""
+        self.active |= SafetyFlag.SERVO_STOP
+        return self._hold_at(arm)
+
+    def release_servo(self, now_us: int) -> None:
+        """End the pause: actions apply again, starting from the held set point.
+
+        Releasing counts as hearing from the host, so the watchdog starts afresh.
+        """
+        self.active &= ~SafetyFlag.SERVO_STOP
+        self.raw_command = self.filter.value
+        self.watchdog.feed(now_us)
+
+    def _hold_at(self, arm: int) -> float:
+        self.filter.value = self.arm_counts_to_angle(arm) / ARM_RANGE_RAD
+        self.raw_command = self.filter.value
+        return self.filter.value
+
+    # -- sensing -------------------------------------------------------------------------
+    def arm_counts_to_angle(self, counts: int) -> float:
+        full = self.config.arm_counts - 1
+        return (counts / full * 2.0 - 1.0) * ARM_RANGE_RAD
+
+    def derive(self, now_us: int, encoder: int, arm: int) -> tuple[float, float]:
+        """Velocities (rev/s, rad/s) from the change since the previous tick over measured time."""
+        previous = self._previous
+        self._previous = (now_us, encoder, arm)
+        if previous is None or now_us <= previous[0]:
+            return 0.0, 0.0
+        dt_s = (now_us - previous[0]) * 1e-6
+        counts = self.config.encoder_counts
+        pendulum_rev_s = wrapped_count_delta(previous[1], encoder, counts) / counts / dt_s
+        arm_rad = self.arm_counts_to_angle(arm) - self.arm_counts_to_angle(previous[2])
+        return pendulum_rev_s, arm_rad / dt_s
+
+    def tick(self, now_us: int, encoder: int, arm: int) -> PendulumTick:
+        """One stream tick from raw readings (encoder count, arm ADC count)."""
+        pendulum_rev_s, arm_rad_s = self.derive(now_us, encoder, arm)
+        newly_halted = SafetyFlag.NONE
+        if abs(pendulum_rev_s) >= self.config.spin_limit_rev_s:
+            newly_halted |= SafetyFlag.SPIN
+        if self.watchdog.expired(now_us) and not self.active & SafetyFlag.SERVO_STOP:
+            newly_halted |= SafetyFlag.WATCHDOG
+        was_halted = bool(self.active & HALTING)
+        self.active = (self.active & SafetyFlag.SERVO_STOP) | newly_halted
+        if newly_halted and not was_halted:
+            self._hold_at(arm)
+        reported = self.pending | self.active
+        self.pending = SafetyFlag.NONE
+        theta = counts_to_angle(encoder, self.config.encoder_counts)
+        observation = (
+            math.cos(theta),
+            math.sin(theta),
+            pendulum_rev_s,
+            self.arm_counts_to_angle(arm),
+            arm_rad_s,
+            self.filter.value,
+        )
+        return PendulumTick(observation, self.filter.value, reported)

@@ -1,0 +1,98 @@
+"""Run a policy on a robot for a few episodes (``robotkit rollout``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from robotkit.envs import env_id_for
+from robotkit.video import write_video
+
+PolicyFn = Callable[[np.ndarray, bool], Any]
+"""(observation, episode_start) -> action."""
+
+
+@dataclass(frozen=True)
+class RolloutPolicy:
+    """Which policy to roll out: ``random``, ``zero`` or an exported ONNX file."""
+
+    kind: str
+    path: Path | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> RolloutPolicy:
+        if text in ("random", "zero"):
+            return cls(text)
+        path = Path(text)
+        if not path.is_file():
+            raise FileNotFoundError(f"policy must be 'random', 'zero' or an ONNX file; {text!r}")
+        return cls("onnx", path)
+
+    def build(self, env: gym.Env[Any, Any], robot: str) -> PolicyFn:
+        space = env.action_space
+        if self.kind == "random":
+            return lambda observation, start: space.sample()
+        if self.kind == "zero":
+            zero = (
+                len(env.unwrapped.robot.discrete_actions) // 2  # type: ignore[attr-defined]
+                if isinstance(space, gym.spaces.Discrete)
+                else np.zeros(space.shape, dtype=np.float32)
+            )
+            return lambda observation, start: zero
+        from robotkit.runtime import OnnxPolicy
+
+        assert self.path is not None
+        policy = OnnxPolicy(self.path, robot=robot)
+
+        def act(observation: np.ndarray, start: bool) -> Any:
+            if start:
+                policy.reset()
+            return policy.act(observation)
+
+        return act
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    episode: int
+    episode_return: float
+    steps: int
+    safety_trips: int
+    video: Path | None
+
+
+def run_rollout(
+    robot: str,
+    policy: RolloutPolicy,
+    episodes: int,
+    seed: int = 0,
+    discrete: bool = False,
+    device: str = "twin",
+    video: str | Path | None = None,
+) -> Iterator[EpisodeResult]:
+    """Roll ``policy`` out for ``episodes`` episodes; yields one result per episode."""
+    render_mode = "rgb_array" if video else None
+    env = gym.make(env_id_for(robot, discrete), device=device, render_mode=render_mode)
+    try:
+        env.action_space.seed(seed)
+        act = policy.build(env, robot)
+        for episode in range(episodes):
+            frames: list[np.ndarray] = []
+            observation, info = env.reset(seed=seed if episode == 0 else None)
+            total, steps, start, done = 0.0, 0, True, False
+            while not done:
+                observation, reward, terminated, truncated, info = env.step(act(observation, start))
+                start, done = False, terminated or truncated
+                total += float(reward)
+                steps += 1
+                if video and episode == 0:
+                    frames.append(env.render())  # type: ignore[arg-type]
+            written = write_video(video, frames, env.metadata["render_fps"]) if frames else None
+            yield EpisodeResult(episode, total, steps, info["episode_safety_trips"], written)
+    finally:
+        env.close()
