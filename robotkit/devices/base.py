@@ -18,7 +18,7 @@ class DeviceError(RuntimeError):
     """A device misbehaved or could not be reached."""
 
 
-class DeviceTimeout(DeviceError):
+class DeviceTimeout(DeviceError):  # noqa: N818 - the name is a public contract
     """The device went silent (no observation in time, or the broker was lost)."""
 
 

@@ -18,7 +18,7 @@ TRIP_FLAGS = ~SafetyFlag.SERVO_STOP & SafetyFlag(0x7F)
 class RobotEnv(gym.Env[np.ndarray, Any]):
     """A robot behind the device interface; subclasses only pick the spec and action mode."""
 
-    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 16}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 16}  # noqa: RUF012
 
     def __init__(
         self,
