@@ -22,17 +22,14 @@ def env_id_for(robot: str, discrete: bool = False) -> str:
 
 
 def register_envs() -> None:
-    """Register every robotkit env id with Gymnasium (idempotent)."""
-    from robotkit.robots import get_robot
+    """Register every robotkit env id with Gymnasium (idempotent).
 
-    for env_id, (robot, entry_point) in ENV_IDS.items():
-        if env_id in gym.registry:
-            continue
-        gym.register(
-            id=env_id,
-            entry_point=entry_point,
-            max_episode_steps=get_robot(robot).max_episode_steps,
-        )
+    Registration imports nothing: each env truncates its episodes at its robot spec's
+    ``max_episode_steps`` itself, so the length is stated once, in the spec.
+    """
+    for env_id, (_, entry_point) in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point)
 
 
 __all__ = ["ENV_IDS", "env_id_for", "register_envs"]

@@ -53,6 +53,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
             self.device = device
         self._previous: np.ndarray | None = None
         self._episode_trips = 0
+        self._episode_steps = 0
 
     def _observation(self, reading: Reading) -> np.ndarray:
         clipped: np.ndarray = np.clip(
@@ -99,6 +100,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         super().reset(seed=seed)
         reading = self.device.reset(seed=seed)
         self._episode_trips = 0
+        self._episode_steps = 0
         observation = self._observation(reading)
         self._previous = observation
         return observation, self._info(reading, {})
@@ -111,7 +113,10 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         reward = self.robot.reward(observation, self._previous)
         self._previous = observation
         terminated = bool(reading.safety & self.terminal_safety)
-        return observation, reward.total, terminated, False, self._info(reading, dict(reward.terms))
+        self._episode_steps += 1
+        truncated = self._episode_steps >= self.robot.max_episode_steps and not terminated
+        info = self._info(reading, dict(reward.terms))
+        return observation, reward.total, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         if self.render_mode != "rgb_array":

@@ -119,7 +119,7 @@ class PendulumTwin:
             self._randomise_state()
             self._started = True
         self._set_servo(self.mcu.stop_servo(self._read_arm()))
-        for _ in range(round(SERVO_STOP_S / PENDULUM.control_period_s) - 1):
+        for _ in range(math.ceil(SERVO_STOP_S / PENDULUM.control_period_s - 1e-9) - 1):
             self._tick_after(self._substeps)
         self.mcu.release_servo(self.now_us())
         return self._tick_after(self._substeps)
