@@ -11,8 +11,15 @@ from robotkit.devices import Device, Reading, make_device
 from robotkit.mcu.core import SafetyFlag
 from robotkit.robots.base import RobotSpec
 
-TRIP_FLAGS = ~SafetyFlag.SERVO_STOP & SafetyFlag(0x7F)
+TRIP_FLAGS = int(~SafetyFlag.SERVO_STOP & SafetyFlag(0x7F))
 """Safety bits that count as trips (the planned pause between episodes does not)."""
+
+
+def safety_names(flags: int) -> list[str]:
+    """Names of the safety bits set in ``flags``."""
+    if not flags:
+        return []
+    return [flag.name or "" for flag in SafetyFlag if flag and flags & flag]
 
 
 class RobotEnv(gym.Env[np.ndarray, Any]):
@@ -37,6 +44,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         self.discrete = discrete
         self.render_mode = render_mode
         self.terminal_safety = terminal_safety
+        self._terminal_mask = int(terminal_safety)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / spec.control_period_s)}
         self.observation_space = gym.spaces.Box(
             spec.observation_low, spec.observation_high, dtype=np.float32
@@ -82,13 +90,14 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         return np.clip(value, -1.0, 1.0)
 
     def _info(self, reading: Reading, terms: dict[str, float]) -> dict[str, Any]:
-        trips = reading.safety & TRIP_FLAGS
-        self._episode_trips += int(bool(trips))
+        flags = int(reading.safety)  # plain int: IntFlag arithmetic is slow on the hot path
+        trip = bool(flags & TRIP_FLAGS)
+        self._episode_trips += trip
         return {
             **terms,
-            "safety_flags": int(reading.safety),
-            "safety": [flag.name for flag in SafetyFlag if flag and flag in reading.safety],
-            "safety_trip": bool(trips),
+            "safety_flags": flags,
+            "safety": safety_names(flags),
+            "safety_trip": trip,
             "episode_safety_trips": self._episode_trips,
             "device_time_us": reading.device_time_us,
             **reading.timing,
@@ -112,7 +121,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         observation = self._observation(reading)
         reward = self.robot.reward(observation, self._previous)
         self._previous = observation
-        terminated = bool(reading.safety & self.terminal_safety)
+        terminated = bool(int(reading.safety) & self._terminal_mask)
         self._episode_steps += 1
         truncated = self._episode_steps >= self.robot.max_episode_steps and not terminated
         info = self._info(reading, dict(reward.terms))

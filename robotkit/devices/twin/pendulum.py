@@ -18,6 +18,36 @@ SERVO_STOP_S = 2.0
 _TWO_PI = 2.0 * math.pi
 
 
+class NoiseSource:
+    """Standard normal and uniform draws from one seeded generator, taken in blocks.
+
+    Drawing one scalar at a time from numpy costs microseconds per call; a block per few
+    hundred steps keeps the twin's own code small beside the physics.
+    """
+
+    def __init__(self, rng: np.random.Generator, block: int = 1024) -> None:
+        self._rng = rng
+        self._block = block
+        self._normal = rng.standard_normal(block)
+        self._uniform = rng.random(block)
+        self._next_normal = 0
+        self._next_uniform = 0
+
+    def normal(self) -> float:
+        if self._next_normal == self._block:
+            self._normal, self._next_normal = self._rng.standard_normal(self._block), 0
+        value = float(self._normal[self._next_normal])
+        self._next_normal += 1
+        return value
+
+    def uniform(self, low: float, high: float) -> float:
+        if self._next_uniform == self._block:
+            self._uniform, self._next_uniform = self._rng.random(self._block), 0
+        value = float(self._uniform[self._next_uniform])
+        self._next_uniform += 1
+        return low + (high - low) * value
+
+
 class PendulumTwin:
     """Behaves as a pendulum board does, with the MuJoCo plant in place of the hardware.
 
@@ -54,6 +84,7 @@ class PendulumTwin:
         self._arm_v = self.plant.joint_dof_address("arm")
         self._delay_steps = self._steps_for(self.realism.observation_delay_s)
         self._rng = np.random.default_rng()
+        self._noise = NoiseSource(self._rng)
         self._seq = 0
         self._ack_seq = -1
         self._started = False
@@ -82,14 +113,14 @@ class PendulumTwin:
         counts = self.realism.encoder_counts
         exact = self.pendulum_angle() / _TWO_PI * counts
         if self.realism.encoder_noise_counts:
-            exact += self._rng.normal(0.0, self.realism.encoder_noise_counts)
+            exact += self._noise.normal() * self.realism.encoder_noise_counts
         return round(exact) % counts
 
     def _read_arm(self) -> int:
         full = self.realism.arm_counts - 1
         exact = (self.arm_angle() / ARM_RANGE_RAD + 1.0) / 2.0 * full
         if self.realism.arm_noise_counts:
-            exact += self._rng.normal(0.0, self.realism.arm_noise_counts)
+            exact += self._noise.normal() * self.realism.arm_noise_counts
         return min(full, max(0, round(exact)))
 
     def _steps_for(self, seconds: float) -> int:
@@ -116,6 +147,7 @@ class PendulumTwin:
         servo then stops for 2 s of simulated time while the MCU keeps streaming."""
         if seed is not None or not self._started:
             self._rng = np.random.default_rng(seed)
+            self._noise = NoiseSource(self._rng)
             self._randomise_state()
             self._started = True
         self._set_servo(self.mcu.stop_servo(self._read_arm()))
@@ -143,7 +175,7 @@ class PendulumTwin:
         latency = self.realism.action_latency_s
         if self.realism.action_jitter_s:
             jitter = self.realism.action_jitter_s
-            latency += self._rng.uniform(-jitter, jitter)
+            latency += self._noise.uniform(-jitter, jitter)
         latency_steps = self._steps_for(latency)
         self.plant.step(latency_steps)
         if self.discrete:
