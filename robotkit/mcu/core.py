@@ -29,8 +29,10 @@ class SafetyFlag(enum.IntFlag):
 class ExponentialFilter:
     """y ← y + α·(u − y): limits how fast the commanded servo position can move.
 
-    α = 1 passes the command through; smaller α smooths more. The filter runs once per MCU
-    control tick, so its time constant is ``period / α`` for small α.
+    α = 1 passes the command through; smaller α smooths more. The filter runs once per
+    applied action (not per stream tick), so its time constant is about ``control period / α``
+    for small α. The firmware computes in double precision in the same order, so both sides
+    give the same bits.
     """
 
     def __init__(self, alpha: float, initial: float = 0.0) -> None:
@@ -60,7 +62,8 @@ class CommandWatchdog:
         self.last_feed_us = now_us
 
     def expired(self, now_us: int) -> bool:
-        """True once an action is overdue (never before the first action arrived)."""
+        """True once an action is overdue: strictly more than ``timeout_us`` since the last
+        feed. Never before the first action arrived, never while time runs backwards."""
         if self.last_feed_us is None:
             return False
         return now_us - self.last_feed_us > self.timeout_us
@@ -83,3 +86,35 @@ def counts_to_angle(count: int, counts_per_rev: int) -> float:
 def apply_discrete_action(command: float, delta: float) -> float:
     """A discrete action moves the (unfiltered) command by ``delta``, kept within [-1, 1]."""
     return min(1.0, max(-1.0, command + delta))
+
+
+class StreamScheduler:
+    """When the next observation is due: every ``period_us`` of device time, never in bursts.
+
+    A tick that comes a little late keeps the stream's phase (the next slot stays where it
+    was); one that comes a whole period or more late skips the missed slots, counts them in
+    ``missed`` and restarts the phase from now, so a stall never turns into a burst.
+    """
+
+    def __init__(self, period_us: int) -> None:
+        if period_us <= 0:
+            raise ValueError(f"stream period must be positive, got {period_us} µs")
+        self.period_us = period_us
+        self.next_due_us: int | None = None
+        self.missed = 0
+
+    def due(self, now_us: int) -> bool:
+        """True when an observation should go out now (and books the next slot)."""
+        if self.next_due_us is None:
+            self.next_due_us = now_us + self.period_us
+            return True
+        if now_us < self.next_due_us:
+            return False
+        self.next_due_us += self.period_us
+        if self.next_due_us <= now_us:
+            self.missed += (now_us - self.next_due_us) // self.period_us + 1
+            self.next_due_us = now_us + self.period_us
+        return True
+
+    def reset(self) -> None:
+        self.next_due_us = None

@@ -120,26 +120,44 @@ class PendulumMcu:
         self.watchdog.feed(now_us)
 
     def _hold_at(self, arm: int) -> float:
-        self.filter.value = self.arm_counts_to_angle(arm) / ARM_RANGE_RAD
-        self.raw_command = self.filter.value
-        return self.filter.value
+        """Hold the servo where the arm is, but never beyond the soft limit: a set point
+        outside ±arm_soft_limit is never commanded, whatever raised the halt."""
+        value = self.arm_counts_to_angle(arm) / ARM_RANGE_RAD
+        limit = self.config.arm_soft_limit
+        if abs(value) > limit:
+            self.pending |= SafetyFlag.ARM_LIMIT
+            value = math.copysign(limit, value)
+        self.filter.value = value
+        self.raw_command = value
+        return value
 
     # -- sensing -------------------------------------------------------------------------
     def arm_counts_to_angle(self, counts: int) -> float:
+        """ADC count (clamped to the ADC's range) to the arm angle in rad, 0 = centre."""
         full = self.config.arm_counts - 1
+        counts = min(full, max(0, counts))
         return (counts / full * 2.0 - 1.0) * ARM_RANGE_RAD
 
     def derive(self, now_us: int, encoder: int, arm: int) -> tuple[float, float]:
-        """Velocities (rev/s, rad/s) from the change since the previous tick over measured time."""
+        """Velocities (rev/s, rad/s) from the change since the previous tick over measured time.
+
+        Integer counts and µs are combined before the one division, so the result is
+        correctly rounded and the firmware (double precision, same order) gets the same
+        bits: a spin of exactly 2 rev/s is exactly 2.0 on both sides. The first tick, and a
+        tick whose time did not advance, derive zero velocities.
+        """
+        full = self.config.arm_counts - 1
+        arm = min(full, max(0, arm))
         previous = self._previous
         self._previous = (now_us, encoder, arm)
         if previous is None or now_us <= previous[0]:
             return 0.0, 0.0
-        dt_s = (now_us - previous[0]) * 1e-6
+        dt_us = now_us - previous[0]
         counts = self.config.encoder_counts
-        pendulum_rev_s = wrapped_count_delta(previous[1], encoder, counts) / counts / dt_s
-        arm_rad = self.arm_counts_to_angle(arm) - self.arm_counts_to_angle(previous[2])
-        return pendulum_rev_s, arm_rad / dt_s
+        delta = wrapped_count_delta(previous[1], encoder, counts)
+        pendulum_rev_s = delta * 1_000_000 / (counts * dt_us)
+        arm_rad_s = (arm - previous[2]) * (2.0 * ARM_RANGE_RAD) * 1_000_000 / (full * dt_us)
+        return pendulum_rev_s, arm_rad_s
 
     def tick(self, now_us: int, encoder: int, arm: int) -> PendulumTick:
         """One stream tick from raw readings (encoder count, arm ADC count)."""

@@ -1,0 +1,442 @@
+"""Write the shared MCU test vectors (tests/vectors/*.json) that firmware and Python both run.
+
+The scenarios (inputs) are written here by hand, and so are the decisions that matter (which
+safety bit, which set point); the Python MCU fills in the remaining numbers, and this script
+refuses to write a file where Python disagrees with a hand-written expectation. Once
+written, the JSON files are the spec: ``tests/test_vectors.py`` runs them against
+``robotkit.mcu`` and the firmware's native tests run them against ``firmware/lib``.
+
+    python firmware/tools/make_vectors.py          # rewrite tests/vectors/*.json
+    python firmware/tools/make_vectors.py --check  # exit 1 if a file would change
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import sys
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from robotkit.mcu import (
+    CommandWatchdog,
+    ExponentialFilter,
+    PendulumMcu,
+    PendulumMcuConfig,
+    SafetyFlag,
+    counts_to_angle,
+    wrapped_count_delta,
+)
+from robotkit.mcu.core import StreamScheduler
+from robotkit.robots.pendulum import PENDULUM
+
+VECTORS = Path(__file__).resolve().parents[2] / "tests" / "vectors"
+TOLERANCE = 1e-9
+"""Absolute tolerance for real numbers (both sides compute in double in the same order)."""
+
+Json = dict[str, Any]
+
+
+def filter_vectors() -> Json:
+    cases = []
+    for name, alpha, initial, inputs in [
+        ("step_quarter", 0.25, 0.0, [1.0] * 10),
+        ("pass_through", 1.0, 0.3, [0.5, -1.0, 0.25]),
+        ("half_towards", 0.5, 0.0, [0.8, 0.8, 0.8, 0.8]),
+        ("reverse", 0.1, -0.5, [1.0, 1.0, -1.0, 0.0, 0.0]),
+    ]:
+        smoothing = ExponentialFilter(alpha, initial)
+        outputs = [smoothing.update(u) for u in inputs]
+        cases.append(
+            {"name": name, "alpha": alpha, "initial": initial, "inputs": inputs, "outputs": outputs}
+        )
+    assert cases[2]["outputs"] == [0.4, 0.6000000000000001, 0.7000000000000001, 0.75]
+    return {"tolerance": TOLERANCE, "cases": cases}
+
+
+def encoder_vectors() -> Json:
+    deltas = []
+    for previous, current, counts, expected in [
+        (0, 1, 1024, 1),
+        (1020, 4, 1024, 8),
+        (4, 1020, 1024, -8),
+        (0, 512, 1024, 512),  # exactly half a turn counts as forward
+        (512, 0, 1024, 512),
+        (0, 513, 1024, -511),
+        (1023, 0, 1024, 1),
+        (5, 5, 1024, 0),
+        (0, 2047, 1024, -1),  # readings outside one revolution still wrap
+        (0, 3, 4, -1),
+    ]:
+        assert wrapped_count_delta(previous, current, counts) == expected
+        deltas.append({"previous": previous, "current": current, "counts": counts, "delta": expected})
+    angles = []
+    for count, counts in [(0, 1024), (256, 1024), (512, 1024), (513, 1024), (768, 1024),
+                          (1023, 1024), (1024, 1024), (-1, 1024), (2000, 4096)]:
+        angles.append({"count": count, "counts": counts, "angle": counts_to_angle(count, counts)})
+    assert angles[2]["angle"] == math.pi  # (-pi, pi]: half a turn is +pi
+    return {"tolerance": TOLERANCE, "wrapped_count_delta": deltas, "counts_to_angle": angles}
+
+
+def watchdog_vectors() -> Json:
+    cases = []
+
+    def case(name: str, timeout_us: int, script: list[tuple[str, int, bool | None]]) -> None:
+        watchdog = CommandWatchdog(timeout_us)
+        events: list[Json] = []
+        for op, t, expected in script:
+            if op == "feed":
+                watchdog.feed(t)
+                events.append({"op": "feed", "t": t})
+            else:
+                assert watchdog.expired(t) == expected, (name, t)
+                events.append({"op": "check", "t": t, "expired": expected})
+        cases.append({"name": name, "timeout_us": timeout_us, "events": events})
+
+    case("never_before_first_action", 100_000, [("check", 0, False), ("check", 10**9, False)])
+    case(
+        "strictly_after_timeout",
+        100_000,
+        [("feed", 1_000, None), ("check", 101_000, False), ("check", 101_001, True)],
+    )
+    case(
+        "feeding_restarts",
+        500_000,
+        [("feed", 0, None), ("check", 400_000, False), ("feed", 450_000, None),
+         ("check", 900_000, False), ("check", 950_001, True), ("feed", 960_000, None),
+         ("check", 960_001, False)],
+    )
+    case("time_backwards", 1_000, [("feed", 50_000, None), ("check", 10_000, False)])
+    return {"cases": cases}
+
+
+def scheduler_vectors() -> Json:
+    cases = []
+    for name, period, times in [
+        ("on_time", 25_000, [0, 10_000, 25_000, 49_999, 50_000, 75_000]),
+        ("late_keeps_phase", 25_000, [0, 26_000, 50_000, 51_000, 75_500]),
+        ("stall_skips_slots", 25_000, [0, 25_000, 130_000, 140_000, 155_000, 155_001]),
+        ("time_backwards", 25_000, [100_000, 50_000, 125_000]),
+    ]:
+        scheduler = StreamScheduler(period)
+        ticks = []
+        for t in times:
+            due = scheduler.due(t)
+            ticks.append(
+                {"t": t, "due": due, "next_due_us": scheduler.next_due_us, "missed": scheduler.missed}
+            )
+        cases.append({"name": name, "period_us": period, "ticks": ticks})
+    stall = cases[2]["ticks"]
+    assert [tick["due"] for tick in stall] == [True, True, True, False, True, False]
+    assert stall[2]["missed"] == 3 and stall[2]["next_due_us"] == 155_000
+    return {"cases": cases}
+
+
+class PendulumScript:
+    """Runs a scenario on the Python MCU and records inputs and outputs as vector steps."""
+
+    def __init__(self, name: str, **config: Any) -> None:
+        self.name = name
+        self.config = PendulumMcuConfig(**config)
+        self.mcu = PendulumMcu(self.config)
+        self.steps: list[Json] = []
+
+    def action(self, t: int, value: float) -> float:
+        step: Json = {"op": "action", "t": t, "value": value}
+        try:
+            step["set_point"] = self.mcu.on_action(value, t)
+            step["rejected"] = False
+        except ValueError:
+            step["set_point"] = self.mcu.filter.value
+            step["rejected"] = True
+        self.steps.append(step)
+        return float(step["set_point"])
+
+    def discrete(self, t: int, index: int) -> float:
+        step: Json = {"op": "discrete", "t": t, "index": index}
+        try:
+            step["set_point"] = self.mcu.on_discrete_action(index, t)
+            step["rejected"] = False
+        except ValueError:
+            step["set_point"] = self.mcu.filter.value
+            step["rejected"] = True
+        self.steps.append(step)
+        return float(step["set_point"])
+
+    def tick(self, t: int, encoder: int, arm: int) -> tuple[tuple[float, ...], SafetyFlag]:
+        out = self.mcu.tick(t, encoder, arm)
+        self.steps.append(
+            {
+                "op": "tick",
+                "t": t,
+                "encoder": encoder,
+                "arm": arm,
+                "observation": list(out.observation),
+                "servo_command": out.servo_command,
+                "safety": int(out.safety),
+            }
+        )
+        return out.observation, out.safety
+
+    def stop(self, arm: int) -> float:
+        set_point = self.mcu.stop_servo(arm)
+        self.steps.append({"op": "stop", "arm": arm, "set_point": set_point})
+        return set_point
+
+    def release(self, t: int) -> None:
+        self.mcu.release_servo(t)
+        self.steps.append({"op": "release", "t": t})
+
+    def record(self) -> Json:
+        return {"name": self.name, "config": asdict(self.config), "steps": self.steps}
+
+
+MID = 2048
+F = SafetyFlag
+
+
+def pendulum_scenarios() -> list[Callable[[], PendulumScript]]:
+    def filter_towards_command() -> PendulumScript:
+        s = PendulumScript("filter_towards_command", filter_alpha=0.5)
+        assert [s.action(1000 * k, 0.8) for k in range(4)] == [0.4, 0.6000000000000001,
+                                                               0.7000000000000001, 0.75]
+        assert s.tick(5000, 0, MID)[1] == F.NONE
+        return s
+
+    def arm_soft_limit() -> PendulumScript:
+        s = PendulumScript("arm_soft_limit", filter_alpha=1.0)
+        assert s.action(0, 1.0) == 0.9
+        assert s.tick(1000, 512, MID)[1] == F.ARM_LIMIT
+        assert s.tick(2000, 512, MID)[1] == F.NONE  # reported once, with the next tick
+        assert s.action(3000, -2.0) == -0.9
+        assert math.isclose(s.action(4000, 0.5), 0.5)
+        assert s.tick(5000, 512, MID)[1] == F.ARM_LIMIT
+        return s
+
+    def filtered_approach_to_limit() -> PendulumScript:
+        s = PendulumScript("filtered_approach_to_limit", filter_alpha=0.5)
+        points = [s.action(k * 25_000, 1.0) for k in range(5)]
+        assert points == [0.5, 0.75, 0.875, 0.9, 0.9]
+        s.tick(130_000, 0, MID)
+        return s
+
+    def spin_exactly_two_rev_s() -> PendulumScript:
+        s = PendulumScript("spin_exactly_two_rev_s", filter_alpha=1.0)
+        s.action(0, 0.3)
+        s.tick(0, 0, 3000)
+        obs, safety = s.tick(125_000, 256, 3000)  # a quarter turn in 125 ms = 2.0 rev/s
+        assert obs[2] == 2.0 and safety == F.SPIN
+        held = s.mcu.filter.value
+        assert held == s.mcu.arm_counts_to_angle(3000) / (math.pi / 2)
+        for k, value in enumerate([-1.0, 1.0, 0.0, 0.7]):  # the safety loop wins
+            assert s.action(126_000 + k, value) == held
+        assert s.discrete(127_000, 4) == held
+        assert s.tick(250_000, 256 + 10, 3000)[1] == F.NONE
+        assert s.action(251_000, -0.7) == -0.7
+        return s
+
+    def spin_just_below() -> PendulumScript:
+        s = PendulumScript("spin_just_below")
+        s.tick(0, 0, MID)
+        obs, safety = s.tick(125_000, 255, MID)
+        assert obs[2] < 2.0 and safety == F.NONE
+        return s
+
+    def spin_backwards_across_wrap() -> PendulumScript:
+        s = PendulumScript("spin_backwards_across_wrap")
+        s.tick(0, 0, MID)
+        obs, safety = s.tick(100_000, 768, MID)  # -256 counts
+        assert obs[2] == -2.5 and safety == F.SPIN
+        return s
+
+    def wrap_around_velocities() -> PendulumScript:
+        s = PendulumScript("wrap_around_velocities")
+        s.tick(0, 1020, MID)
+        assert s.tick(50_000, 4, MID)[0][2] == 8 / 1024 / 0.05
+        assert s.tick(100_000, 1020, MID)[0][2] == -8 / 1024 / 0.05
+        s.tick(125_000, 1023, 2100)
+        s.tick(150_000, 0, 2000)
+        s.tick(150_000, 1, 2000)  # time did not advance: zero velocities
+        s.tick(140_000, 2, 2000)  # time ran backwards: zero velocities
+        s.tick(165_000, 10, 4095)
+        s.tick(190_000, 10, 9000)  # ADC readings clamp to the ADC's range
+        s.tick(215_000, 10, -5)
+        return s
+
+    def watchdog_holds_servo() -> PendulumScript:
+        s = PendulumScript("watchdog_holds_servo", filter_alpha=1.0, watchdog_timeout_us=100_000)
+        s.action(0, 0.3)
+        assert s.tick(50_000, 0, 2500)[1] == F.NONE
+        assert s.tick(100_000, 0, 2600)[1] == F.NONE  # exactly the timeout: not yet
+        obs, safety = s.tick(100_001, 0, 2700)
+        assert safety == F.WATCHDOG
+        held = s.mcu.arm_counts_to_angle(2700) / (math.pi / 2)
+        assert obs[5] == held  # the servo stops where the arm is
+        assert s.tick(150_000, 0, 2650)[1] == F.WATCHDOG  # and stays stopped, reported
+        assert s.mcu.filter.value == held
+        assert s.action(160_000, -0.4) == -0.4  # an action ends the hold
+        assert s.tick(170_000, 0, 2650)[1] == F.NONE
+        return s
+
+    def watchdog_not_before_first_action() -> PendulumScript:
+        s = PendulumScript("watchdog_not_before_first_action", watchdog_timeout_us=100_000)
+        for k in range(4):
+            assert s.tick(k * 5_000_000, 0, MID)[1] == F.NONE
+        return s
+
+    def servo_stop_between_episodes() -> PendulumScript:
+        s = PendulumScript("servo_stop_between_episodes", filter_alpha=0.5,
+                           watchdog_timeout_us=100_000)
+        s.action(0, 0.6)
+        held = s.stop(1500)
+        assert held == s.mcu.arm_counts_to_angle(1500) / (math.pi / 2)
+        assert s.action(10_000, 1.0) == held  # ignored during the pause
+        for k in range(1, 5):  # a 2 s pause: no watchdog trip, SERVO_STOP reported
+            assert s.tick(k * 500_000, 100 * k, 1500)[1] == F.SERVO_STOP
+        s.release(2_000_000)
+        assert s.tick(2_050_000, 500, 1500)[1] == F.NONE  # release fed the watchdog
+        assert s.action(2_060_000, held + 0.2) == held + 0.1
+        return s
+
+    def hold_beyond_soft_limit() -> PendulumScript:
+        s = PendulumScript("hold_beyond_soft_limit")
+        assert s.stop(4095) == 0.9
+        assert s.tick(1000, 0, 4095)[1] == F.ARM_LIMIT | F.SERVO_STOP
+        s.release(2000)
+        assert s.stop(0) == -0.9
+        return s
+
+    def spin_hold_beyond_soft_limit() -> PendulumScript:
+        s = PendulumScript("spin_hold_beyond_soft_limit", filter_alpha=1.0)
+        s.action(0, 0.85)
+        s.tick(0, 0, 4000)
+        obs, safety = s.tick(50_000, 200, 4000)
+        assert safety == F.SPIN | F.ARM_LIMIT and obs[5] == 0.9
+        return s
+
+    def discrete_actions() -> PendulumScript:
+        s = PendulumScript("discrete_actions", filter_alpha=1.0)
+        assert s.discrete(0, 4) == 0.2
+        assert s.discrete(1, 1) == 0.15000000000000002
+        assert s.discrete(2, 2) == 0.15000000000000002
+        for k in range(6):
+            s.discrete(3 + k, 4)
+        assert s.mcu.filter.value == 0.9  # the soft limit also caps the raw command
+        assert s.discrete(10, 0) == 0.7
+        s.discrete(11, 5)
+        s.discrete(12, -1)
+        assert [step["rejected"] for step in s.steps[-2:]] == [True, True]
+        s.tick(20, 0, MID)
+        return s
+
+    def discrete_filtered() -> PendulumScript:
+        s = PendulumScript("discrete_filtered", filter_alpha=0.5)
+        for k, index in enumerate([4, 4, 3, 2, 0, 0, 1, 1, 1]):
+            s.discrete(k * 60_000, index)
+        s.tick(600_000, 0, MID)
+        return s
+
+    def non_finite_actions() -> PendulumScript:
+        s = PendulumScript("non_finite_actions", filter_alpha=1.0, watchdog_timeout_us=100_000)
+        s.action(0, 0.25)
+        for k, value in enumerate([math.nan, math.inf, -math.inf]):
+            assert s.action(50_000 + k, value) == 0.25
+        assert all(step["rejected"] for step in s.steps[1:])
+        # a refused action does not feed the watchdog
+        assert s.tick(100_001, 0, MID)[1] == F.WATCHDOG
+        return s
+
+    def random_walk() -> PendulumScript:
+        """Actions, spins, pauses and silences in a seeded random order."""
+        s = PendulumScript("random_walk", filter_alpha=0.3, watchdog_timeout_us=80_000)
+        rng = random.Random(6)
+        t, encoder, arm = 0, rng.randrange(1024), MID
+        for _ in range(300):
+            t += rng.choice([0, 1, 999, 25_000, 25_000, 60_000, 90_000])
+            kind = rng.random()
+            if kind < 0.35:
+                s.action(t, rng.uniform(-1.3, 1.3))
+            elif kind < 0.45:
+                s.discrete(t, rng.randrange(-1, 6))
+            elif kind < 0.48:
+                s.stop(arm)
+            elif kind < 0.51:
+                s.release(t)
+            else:
+                encoder = (encoder + rng.choice([0, 3, -7, 40, -90, 300, 511, 512])) % 1024
+                arm = min(4095, max(0, arm + rng.randrange(-400, 401)))
+                s.tick(t, encoder, arm)
+        flags = {step["safety"] for step in s.steps if step["op"] == "tick"}
+        for flag in (F.SPIN, F.WATCHDOG, F.SERVO_STOP, F.ARM_LIMIT):
+            assert any(bits & flag for bits in flags), flag
+        return s
+
+    return [
+        filter_towards_command,
+        arm_soft_limit,
+        filtered_approach_to_limit,
+        spin_exactly_two_rev_s,
+        spin_just_below,
+        spin_backwards_across_wrap,
+        wrap_around_velocities,
+        watchdog_holds_servo,
+        watchdog_not_before_first_action,
+        servo_stop_between_episodes,
+        hold_beyond_soft_limit,
+        spin_hold_beyond_soft_limit,
+        discrete_actions,
+        discrete_filtered,
+        non_finite_actions,
+        random_walk,
+    ]
+
+
+def pendulum_vectors() -> Json:
+    table = [action.command_delta for action in PENDULUM.discrete_actions]
+    return {
+        "tolerance": TOLERANCE,
+        "safety_bits": {flag.name: int(flag) for flag in SafetyFlag if flag.name != "NONE"},
+        "discrete_actions": table,
+        "cases": [scenario().record() for scenario in pendulum_scenarios()],
+    }
+
+
+def render(data: Json) -> str:
+    # NaN and ±Infinity are written as JSON's common extension; both readers accept them.
+    return json.dumps(data, indent=1, allow_nan=True) + "\n"
+
+
+GENERATORS: dict[str, Callable[[], Json]] = {
+    "filter.json": filter_vectors,
+    "encoder.json": encoder_vectors,
+    "watchdog.json": watchdog_vectors,
+    "scheduler.json": scheduler_vectors,
+    "pendulum.json": pendulum_vectors,
+}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only report files that differ")
+    args = parser.parse_args()
+    stale = []
+    for name, generate in GENERATORS.items():
+        text = render({"generated_by": "firmware/tools/make_vectors.py", **generate()})
+        path = VECTORS / name
+        if path.exists() and path.read_text() == text:
+            continue
+        stale.append(name)
+        if not args.check:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)
+    for name in stale:
+        print(f"{'stale' if args.check else 'wrote'}: tests/vectors/{name}")
+    return 1 if args.check and stale else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""The shared MCU vectors (tests/vectors/*.json) against the Python MCU (the twin's).
+
+The firmware's native tests run the very same files against ``firmware/lib`` (see
+tests/test_firmware.py): both sides passing is what makes the twin behave as the board does.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from robotkit.devices.twin.pendulum import PendulumTwin
+from robotkit.mcu import (
+    CommandWatchdog,
+    ExponentialFilter,
+    PendulumMcu,
+    PendulumMcuConfig,
+    SafetyFlag,
+    counts_to_angle,
+    wrapped_count_delta,
+)
+from robotkit.mcu.core import StreamScheduler
+from robotkit.robots.pendulum import PENDULUM
+
+ROOT = Path(__file__).resolve().parents[1]
+VECTORS = ROOT / "tests" / "vectors"
+
+
+def load(name: str) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads((VECTORS / name).read_text())
+    return data
+
+
+def test_filter_sequences() -> None:
+    data = load("filter.json")
+    for case in data["cases"]:
+        smoothing = ExponentialFilter(case["alpha"], case["initial"])
+        outputs = [smoothing.update(u) for u in case["inputs"]]
+        assert outputs == pytest.approx(case["outputs"], abs=data["tolerance"]), case["name"]
+
+
+def test_encoder_wrap_around() -> None:
+    data = load("encoder.json")
+    for case in data["wrapped_count_delta"]:
+        assert wrapped_count_delta(case["previous"], case["current"], case["counts"]) == case[
+            "delta"
+        ]
+    for case in data["counts_to_angle"]:
+        angle = counts_to_angle(case["count"], case["counts"])
+        assert angle == pytest.approx(case["angle"], abs=data["tolerance"])
+
+
+def test_watchdog_timing() -> None:
+    for case in load("watchdog.json")["cases"]:
+        watchdog = CommandWatchdog(case["timeout_us"])
+        for event in case["events"]:
+            if event["op"] == "feed":
+                watchdog.feed(event["t"])
+            else:
+                assert watchdog.expired(event["t"]) == event["expired"], (case["name"], event)
+
+
+def test_stream_scheduler() -> None:
+    for case in load("scheduler.json")["cases"]:
+        scheduler = StreamScheduler(case["period_us"])
+        for tick in case["ticks"]:
+            assert scheduler.due(tick["t"]) == tick["due"], (case["name"], tick)
+            assert scheduler.next_due_us == tick["next_due_us"]
+            assert scheduler.missed == tick["missed"]
+
+
+def test_safety_bits_and_discrete_table_match_the_spec() -> None:
+    data = load("pendulum.json")
+    assert data["safety_bits"] == {f.name: int(f) for f in SafetyFlag if f.name != "NONE"}
+    assert data["discrete_actions"] == [a.command_delta for a in PENDULUM.discrete_actions]
+
+
+def run_pendulum_case(mcu: PendulumMcu, case: dict[str, Any], tolerance: float) -> None:
+    for number, step in enumerate(case["steps"]):
+        where = f"{case['name']} step {number}: {step}"
+        op = step["op"]
+        if op in ("action", "discrete"):
+            apply = mcu.on_action if op == "action" else mcu.on_discrete_action
+            value = step["value"] if op == "action" else step["index"]
+            if step["rejected"]:
+                with pytest.raises(ValueError):
+                    apply(value, step["t"])
+                set_point = mcu.filter.value
+            else:
+                set_point = apply(value, step["t"])
+            assert set_point == pytest.approx(step["set_point"], abs=tolerance), where
+        elif op == "tick":
+            out = mcu.tick(step["t"], step["encoder"], step["arm"])
+            assert list(out.observation) == pytest.approx(step["observation"], abs=tolerance), where
+            assert out.servo_command == pytest.approx(step["servo_command"], abs=tolerance), where
+            assert int(out.safety) == step["safety"], where
+        elif op == "stop":
+            assert mcu.stop_servo(step["arm"]) == pytest.approx(step["set_point"], abs=tolerance)
+        elif op == "release":
+            mcu.release_servo(step["t"])
+        else:
+            raise AssertionError(f"unknown op in {where}")
+
+
+PENDULUM_CASES = load("pendulum.json")
+
+
+@pytest.mark.parametrize("case", PENDULUM_CASES["cases"], ids=lambda case: case["name"])
+def test_pendulum_mcu_vectors(case: dict[str, Any]) -> None:
+    mcu = PendulumMcu(PendulumMcuConfig(**case["config"]))
+    run_pendulum_case(mcu, case, PENDULUM_CASES["tolerance"])
+
+
+@pytest.mark.parametrize("case", PENDULUM_CASES["cases"][:3], ids=lambda case: case["name"])
+def test_the_twins_virtual_mcu_passes_the_vectors(case: dict[str, Any]) -> None:
+    """The MCU the twin actually steps (built from its own config) is the one under test."""
+    twin = PendulumTwin(mcu_config=PendulumMcuConfig(**case["config"]))
+    try:
+        if twin.mcu_config != PendulumMcuConfig(**case["config"]):
+            pytest.skip("this twin's realism changes the sensor resolution")
+        run_pendulum_case(twin.mcu, case, PENDULUM_CASES["tolerance"])
+    finally:
+        twin.close()
+
+
+def test_vectors_are_what_the_generator_writes() -> None:
+    """The hand-written expectations in the generator still hold and the files are current."""
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "firmware" / "tools" / "make_vectors.py"), "--check"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
