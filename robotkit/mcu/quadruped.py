@@ -20,7 +20,7 @@ double precision, evaluated in the order written:
 
   | flag | condition | servos |
   |---|---|---|
-  | LOW_BATTERY | battery below ``battery_cutoff_v``; clears at cut-off + hysteresis | limp (no PWM) |
+  | LOW_BATTERY | battery below ``battery_cutoff_v`` (clears at cut-off + hysteresis) | limp |
   | TILT | \\|pitch\\| or \\|roll\\| above ``tilt_limit_rad`` (the robot fell) | safe pose |
   | SERVO_STOP | the pause between episodes | home pose |
   | WATCHDOG | no action for ``watchdog_timeout_us`` | hold where they are |
@@ -55,9 +55,7 @@ SERVO_COUNT = 8
 FEEDBACK_ADC_COUNTS = 4096
 """Each servo's feedback potentiometer is read by a 12-bit ADC over its full travel."""
 
-HALTING = (
-    SafetyFlag.LOW_BATTERY | SafetyFlag.TILT | SafetyFlag.SERVO_STOP | SafetyFlag.WATCHDOG
-)
+HALTING = SafetyFlag.LOW_BATTERY | SafetyFlag.TILT | SafetyFlag.SERVO_STOP | SafetyFlag.WATCHDOG
 """While any of these is raised, actions are not applied."""
 
 
@@ -114,7 +112,7 @@ class QuadrupedMcuConfig:
         ):
             if len(getattr(self, name)) != SERVO_COUNT:
                 raise ValueError(f"{name} needs {SERVO_COUNT} values, got {getattr(self, name)}")
-        for lower, upper in zip(self.joint_lower_rad, self.joint_upper_rad):
+        for lower, upper in zip(self.joint_lower_rad, self.joint_upper_rad, strict=True):
             if not lower < upper:
                 raise ValueError(f"joint limits need lower < upper, got {lower}, {upper}")
         if any(r <= 0.0 for r in self.servo_action_range_rad):
