@@ -47,9 +47,9 @@ def test_filter_sequences() -> None:
 def test_encoder_wrap_around() -> None:
     data = load("encoder.json")
     for case in data["wrapped_count_delta"]:
-        assert wrapped_count_delta(case["previous"], case["current"], case["counts"]) == case[
-            "delta"
-        ]
+        assert (
+            wrapped_count_delta(case["previous"], case["current"], case["counts"]) == case["delta"]
+        )
     for case in data["counts_to_angle"]:
         angle = counts_to_angle(case["count"], case["counts"])
         assert angle == pytest.approx(case["angle"], abs=data["tolerance"])

@@ -73,10 +73,21 @@ def encoder_vectors() -> Json:
         (0, 3, 4, -1),
     ]:
         assert wrapped_count_delta(previous, current, counts) == expected
-        deltas.append({"previous": previous, "current": current, "counts": counts, "delta": expected})
+        deltas.append(
+            {"previous": previous, "current": current, "counts": counts, "delta": expected}
+        )
     angles = []
-    for count, counts in [(0, 1024), (256, 1024), (512, 1024), (513, 1024), (768, 1024),
-                          (1023, 1024), (1024, 1024), (-1, 1024), (2000, 4096)]:
+    for count, counts in [
+        (0, 1024),
+        (256, 1024),
+        (512, 1024),
+        (513, 1024),
+        (768, 1024),
+        (1023, 1024),
+        (1024, 1024),
+        (-1, 1024),
+        (2000, 4096),
+    ]:
         angles.append({"count": count, "counts": counts, "angle": counts_to_angle(count, counts)})
     assert angles[2]["angle"] == math.pi  # (-pi, pi]: half a turn is +pi
     return {"tolerance": TOLERANCE, "wrapped_count_delta": deltas, "counts_to_angle": angles}
@@ -106,9 +117,15 @@ def watchdog_vectors() -> Json:
     case(
         "feeding_restarts",
         500_000,
-        [("feed", 0, None), ("check", 400_000, False), ("feed", 450_000, None),
-         ("check", 900_000, False), ("check", 950_001, True), ("feed", 960_000, None),
-         ("check", 960_001, False)],
+        [
+            ("feed", 0, None),
+            ("check", 400_000, False),
+            ("feed", 450_000, None),
+            ("check", 900_000, False),
+            ("check", 950_001, True),
+            ("feed", 960_000, None),
+            ("check", 960_001, False),
+        ],
     )
     case("time_backwards", 1_000, [("feed", 50_000, None), ("check", 10_000, False)])
     return {"cases": cases}
@@ -127,7 +144,12 @@ def scheduler_vectors() -> Json:
         for t in times:
             due = scheduler.due(t)
             ticks.append(
-                {"t": t, "due": due, "next_due_us": scheduler.next_due_us, "missed": scheduler.missed}
+                {
+                    "t": t,
+                    "due": due,
+                    "next_due_us": scheduler.next_due_us,
+                    "missed": scheduler.missed,
+                }
             )
         cases.append({"name": name, "period_us": period, "ticks": ticks})
     stall = cases[2]["ticks"]
@@ -202,8 +224,12 @@ F = SafetyFlag
 def pendulum_scenarios() -> list[Callable[[], PendulumScript]]:
     def filter_towards_command() -> PendulumScript:
         s = PendulumScript("filter_towards_command", filter_alpha=0.5)
-        assert [s.action(1000 * k, 0.8) for k in range(4)] == [0.4, 0.6000000000000001,
-                                                               0.7000000000000001, 0.75]
+        assert [s.action(1000 * k, 0.8) for k in range(4)] == [
+            0.4,
+            0.6000000000000001,
+            0.7000000000000001,
+            0.75,
+        ]
         assert s.tick(5000, 0, MID)[1] == F.NONE
         return s
 
@@ -289,8 +315,9 @@ def pendulum_scenarios() -> list[Callable[[], PendulumScript]]:
         return s
 
     def servo_stop_between_episodes() -> PendulumScript:
-        s = PendulumScript("servo_stop_between_episodes", filter_alpha=0.5,
-                           watchdog_timeout_us=100_000)
+        s = PendulumScript(
+            "servo_stop_between_episodes", filter_alpha=0.5, watchdog_timeout_us=100_000
+        )
         s.action(0, 0.6)
         held = s.stop(1500)
         assert held == s.mcu.arm_counts_to_angle(1500) / (math.pi / 2)
