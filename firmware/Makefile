@@ -1,0 +1,81 @@
+# Native build of firmware/lib: host tests under sanitizers, a libFuzzer run over the decoder,
+# and a bare-metal cross compile. `pio` is not needed for any of it.
+#
+#   make test         build and run every suite (g++, -Werror, ASan + UBSan)
+#   make fuzz         build and run the decoder fuzzer for FUZZ_RUNS inputs (clang-14)
+#   make cross        compile and link lib/ for a Cortex-M4 (arm-none-eabi-g++, no exceptions/RTTI)
+#   make all          the three above
+#
+# Objects go to $(BUILD) (default firmware/build, gitignored) so reruns only rebuild what
+# changed. Keep -j1 on shared machines.
+
+BUILD ?= build
+CXX ?= g++
+FUZZ_CXX ?= clang++-14
+CROSS_CXX ?= arm-none-eabi-g++
+FUZZ_RUNS ?= 20000
+
+LIB_DIR := lib/robotkit/src
+LIB_SRC := $(sort $(wildcard $(LIB_DIR)/robotkit/*.cpp))
+LIB_HDR := $(sort $(wildcard $(LIB_DIR)/robotkit/*.h))
+TEST_SRC := $(sort $(wildcard test/test_*/*.cpp))
+TEST_HDR := test/support/check.h test/support/json.h
+VECTORS := $(abspath ../tests/vectors)
+
+WARN := -Wall -Wextra -Wpedantic -Wshadow -Wcast-align -Wnull-dereference -Wdouble-promotion \
+        -Wformat=2 -Wundef -Werror
+COMMON := -std=c++17 $(WARN) -ffp-contract=off -I$(LIB_DIR)
+SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+
+NATIVE_FLAGS := $(COMMON) $(SAN) -O1 -g -DRK_TEST_SINGLE_BINARY -DRK_VECTORS_DIR='"$(VECTORS)"'
+NATIVE_LIB_OBJ := $(patsubst $(LIB_DIR)/robotkit/%.cpp,$(BUILD)/native/lib/%.o,$(LIB_SRC))
+NATIVE_TEST_OBJ := $(patsubst test/%.cpp,$(BUILD)/native/test/%.o,$(TEST_SRC)) \
+                   $(BUILD)/native/test/support/runner_main.o
+
+FUZZ_FLAGS := $(COMMON) -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -O1 -g
+FUZZ_LIB_OBJ := $(patsubst $(LIB_DIR)/robotkit/%.cpp,$(BUILD)/fuzz/lib/%.o,$(LIB_SRC))
+
+CROSS_FLAGS := $(COMMON) -mcpu=cortex-m4 -mthumb -mfloat-abi=soft -Os -fno-exceptions -fno-rtti \
+               -ffunction-sections -fdata-sections
+CROSS_LIB_OBJ := $(patsubst $(LIB_DIR)/robotkit/%.cpp,$(BUILD)/cross/lib/%.o,$(LIB_SRC))
+
+.PHONY: all test fuzz cross clean
+all: test fuzz cross
+
+test: $(BUILD)/native/runner
+	$(BUILD)/native/runner
+
+$(BUILD)/native/runner: $(NATIVE_LIB_OBJ) $(NATIVE_TEST_OBJ)
+	$(CXX) $(NATIVE_FLAGS) -o $@ $^
+
+$(BUILD)/native/lib/%.o: $(LIB_DIR)/robotkit/%.cpp $(LIB_HDR)
+	@mkdir -p $(dir $@)
+	$(CXX) $(NATIVE_FLAGS) -c -o $@ $<
+
+$(BUILD)/native/test/%.o: test/%.cpp $(LIB_HDR) $(TEST_HDR)
+	@mkdir -p $(dir $@)
+	$(CXX) $(NATIVE_FLAGS) -c -o $@ $<
+
+fuzz: $(BUILD)/fuzz/fuzz_decoder
+	@mkdir -p $(BUILD)/fuzz/corpus
+	$(BUILD)/fuzz/fuzz_decoder -runs=$(FUZZ_RUNS) -seed=1 -max_len=400 $(BUILD)/fuzz/corpus check/corpus
+
+$(BUILD)/fuzz/fuzz_decoder: $(FUZZ_LIB_OBJ) check/fuzz_decoder.cpp
+	$(FUZZ_CXX) $(FUZZ_FLAGS) -o $@ $^
+
+$(BUILD)/fuzz/lib/%.o: $(LIB_DIR)/robotkit/%.cpp $(LIB_HDR)
+	@mkdir -p $(dir $@)
+	$(FUZZ_CXX) $(FUZZ_FLAGS) -c -o $@ $<
+
+cross: $(BUILD)/cross/cross_main.elf
+
+$(BUILD)/cross/cross_main.elf: $(CROSS_LIB_OBJ) check/cross_main.cpp
+	$(CROSS_CXX) $(CROSS_FLAGS) --specs=nano.specs --specs=nosys.specs -Wl,--gc-sections \
+	    -o $@ $^ -lm
+
+$(BUILD)/cross/lib/%.o: $(LIB_DIR)/robotkit/%.cpp $(LIB_HDR)
+	@mkdir -p $(dir $@)
+	$(CROSS_CXX) $(CROSS_FLAGS) -c -o $@ $<
+
+clean:
+	rm -rf $(BUILD)
