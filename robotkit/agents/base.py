@@ -1,0 +1,110 @@
+"""What every update rule shares: optimisers, gradient clipping, Polyak averaging, state."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from robotkit.agents.policy import TorchPolicy
+from robotkit.train.config import TrainConfig
+from robotkit.train.replay import Batch
+
+
+def polyak_update(params: Sequence[Tensor], target_params: Sequence[Tensor], tau: float) -> None:
+    """target ← (1 - τ)·target + τ·online, for every pair, in one fused call."""
+    with torch.no_grad():
+        torch._foreach_lerp_(list(target_params), list(params), tau)
+
+
+def hard_update(params: Sequence[Tensor], target_params: Sequence[Tensor]) -> None:
+    """target ← online."""
+    with torch.no_grad():
+        torch._foreach_copy_(list(target_params), list(params))
+
+
+def adam(params: Iterable[Tensor], lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel where this torch has it on CPU (fewest ops), else foreach."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError, ValueError):  # pragma: no cover - older torch
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+def frozen_copy(module: nn.Module) -> nn.Module:
+    """A deep copy with gradients off (a target network)."""
+    import copy
+
+    target = copy.deepcopy(module)
+    target.requires_grad_(False)
+    return target
+
+
+class Agent:
+    """Base of the update rules. A subclass builds its networks in ``__init__``, names the
+    objects whose state a checkpoint must hold in ``self.parts``, and writes
+    :meth:`explore` and :meth:`update`. Losses are summed as tensors (no ``.item()`` in
+    the hot path) and read once per log line by :meth:`pop_losses`."""
+
+    loss_names: tuple[str, ...] = ()
+
+    def __init__(self, config: TrainConfig, policy: TorchPolicy, rng: np.random.Generator):
+        self.config = config
+        self.policy = policy
+        self.rng = rng
+        self.updates = 0
+        self.parts: dict[str, Any] = {}
+        self._loss_sums = torch.zeros(len(self.loss_names))
+        self._loss_counts = torch.zeros(len(self.loss_names))
+
+    # -- what a subclass writes ---------------------------------------------------------------
+
+    def explore(self, feature: Tensor, step: int) -> np.ndarray | int:
+        """The action to send while collecting (policy units), given the feature [1, F]."""
+        raise NotImplementedError
+
+    def update(self, batch: Batch, step: int) -> None:
+        """One gradient step on ``batch``."""
+        raise NotImplementedError
+
+    # -- shared helpers -------------------------------------------------------------------
+
+    def _clip(self, params: Sequence[Tensor]) -> None:
+        if self.config.grad_clip is not None:
+            nn.utils.clip_grad_norm_(params, self.config.grad_clip, foreach=True)
+
+    def _log(self, index: int, loss: Tensor) -> None:
+        self._loss_sums[index] += loss.detach()
+        self._loss_counts[index] += 1
+
+    def pop_losses(self) -> dict[str, float]:
+        """Mean of each loss since the last call (NaN where none was computed)."""
+        means = (self._loss_sums / self._loss_counts).tolist()
+        self._loss_sums.zero_()
+        self._loss_counts.zero_()
+        return dict(zip(self.loss_names, means, strict=True))
+
+    def state_dict(self) -> dict[str, Any]:
+        state = {name: part.state_dict() for name, part in self.parts.items()}
+        state["updates"] = self.updates
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name, part in self.parts.items():
+            part.load_state_dict(state[name])
+        self.updates = int(state["updates"])
+
+
+def gaussian_explore(
+    policy: TorchPolicy, feature: Tensor, noise: float, rng: np.random.Generator
+) -> np.ndarray:
+    """π(feature) plus N(0, noise²) per dimension, clipped to [-1, 1] (TD3, DDPG)."""
+    with torch.no_grad():
+        action = policy.actor(feature)[0].numpy()
+    action = action + rng.normal(0.0, noise, size=action.shape).astype(np.float32)
+    clipped: np.ndarray = np.clip(action, -1.0, 1.0)
+    return clipped

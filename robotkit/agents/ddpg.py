@@ -1,0 +1,68 @@
+"""DDPG as Fujimoto's ``OurDDPG.py``: one critic, no smoothing, actor and targets every step."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812 - the PyTorch convention
+from torch import Tensor
+
+from robotkit.agents.base import Agent, adam, frozen_copy, gaussian_explore, polyak_update
+from robotkit.agents.networks import QCritic
+from robotkit.agents.policy import TorchPolicy
+from robotkit.train.config import TrainConfig
+from robotkit.train.replay import Batch
+
+
+class DDPG(Agent):
+    """Deep deterministic policy gradient (Lillicrap et al. 2016)."""
+
+    loss_names = ("critic_loss", "actor_loss")
+
+    def __init__(self, config: TrainConfig, policy: TorchPolicy, rng: np.random.Generator):
+        super().__init__(config, policy, rng)
+        assert config.learning_rate is not None
+        self.actor = policy.actor
+        self.qf = QCritic(policy.encoder.feature_dim, policy.action_dim, config.hidden)
+        self.target_actor = frozen_copy(self.actor)
+        self.target_qf = frozen_copy(self.qf)
+        self.actor_params = list(self.actor.parameters())
+        self.critic_params = list(self.qf.parameters())
+        self.online = [*self.actor_params, *self.critic_params]
+        self.targets = [*self.target_actor.parameters(), *self.target_qf.parameters()]
+        self.actor_optimizer = adam(self.actor_params, config.learning_rate)
+        self.critic_optimizer = adam(self.critic_params, config.learning_rate)
+        self.parts = {
+            "actor": self.actor,
+            "qf": self.qf,
+            "target_actor": self.target_actor,
+            "target_qf": self.target_qf,
+            "actor_optimizer": self.actor_optimizer,
+            "critic_optimizer": self.critic_optimizer,
+        }
+
+    def explore(self, feature: Tensor, step: int) -> np.ndarray:
+        return gaussian_explore(self.policy, feature, self.config.exploration_noise, self.rng)
+
+    def update(self, batch: Batch, step: int) -> None:
+        c = self.config
+        with torch.no_grad():
+            next_q = self.target_qf(batch.next_features, self.target_actor(batch.next_features))
+            next_q = batch.rewards + (1.0 - batch.dones) * c.gamma * next_q
+
+        qf_loss = F.mse_loss(self.qf(batch.features, batch.actions), next_q)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self._clip(self.critic_params)
+        self.critic_optimizer.step()
+
+        actor_loss = -self.qf(batch.features, self.actor(batch.features)).mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self._clip(self.actor_params)
+        self.actor_optimizer.step()
+
+        polyak_update(self.online, self.targets, c.tau)
+        self.updates += 1
+        self._log(0, qf_loss)
+        self._log(1, actor_loss)

@@ -1,0 +1,230 @@
+"""Feature encoders: what sits between the (normalised) observation and actor and critic.
+
+Gated feature extraction (the paper's section IV): an *untrained* GRU is stepped once per
+env step on the new observation (R-) or on (previous action, observation) (RA-); its
+top-layer output, concatenated with the current observation, is the feature that actor and
+critic see and that the replay buffer stores. The GRU never trains. ``stack-`` is the simple
+alternative (the last k observations concatenated) and ``none`` is plain TD3/SAC/DDPG/DQN.
+
+Every encoder is a ``torch.nn.Module`` with the same step interface, so the training loop
+and the exported policy run the very same code::
+
+    state = encoder.initial_state(batch)
+    feature, state = encoder(x, state)              # x: normalised observation [B, obs_dim]
+    state = encoder.observe_action(state, action)   # RA- remembers the action it sent
+
+The GRU artefact (``encoder.npz`` + ``encoder.json`` in a run directory) holds the weights
+and a SHA-256 content hash; loading it checks the hash and gives bit-identical encodings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+ENCODER_FORMAT_VERSION = 1
+"""Version of the encoder artefact's layout; bump it when the layout changes."""
+
+State = tuple[Tensor, ...]
+
+
+@dataclass(frozen=True)
+class GRUSpec:
+    """Shape and initialisation of the frozen GRU encoder."""
+
+    input_dim: int
+    """Width of one GRU input: observation, plus the action for RA-."""
+    hidden: int = 128
+    """Hidden width of every layer (the paper: 128, 256 for complex tasks)."""
+    layers: int = 3
+    """Stacked GRU layers (the paper: 3)."""
+    with_action: bool = False
+    """RA-: the input is (previous action, observation), in that order."""
+    action_dim: int = 0
+    """Width of the previous action (RA- only)."""
+    recurrent_scale: float = 1.0
+    """Factor on the recurrent weights after PyTorch's uniform init; < 1 forgets faster."""
+    seed: int = 0
+    """Seed of the weights' initialisation."""
+
+
+class IdentityEncoder(nn.Module):
+    """No history: the feature is the normalised observation (TD3, SAC, DDPG, DQN)."""
+
+    state_names: tuple[str, ...] = ()
+
+    def __init__(self, observation_dim: int) -> None:
+        super().__init__()
+        self.observation_dim = observation_dim
+        self.feature_dim = observation_dim
+
+    def initial_state(self, batch: int = 1) -> State:
+        return ()
+
+    def forward(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        return x, state
+
+    def observe_action(self, state: State, action: Tensor) -> State:
+        return state
+
+
+class StackEncoder(nn.Module):
+    """The last ``k`` normalised observations concatenated, oldest first, zeros before the
+    episode's first observation (stack-TD3)."""
+
+    state_names: tuple[str, ...] = ("observation_stack",)
+
+    def __init__(self, observation_dim: int, k: int) -> None:
+        super().__init__()
+        if k < 1:
+            raise ValueError(f"stack length must be at least 1, got {k}")
+        self.observation_dim = observation_dim
+        self.k = k
+        self.feature_dim = observation_dim * k
+
+    def initial_state(self, batch: int = 1) -> State:
+        return (torch.zeros(batch, self.feature_dim),)
+
+    def forward(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        stack = torch.cat((state[0][:, self.observation_dim :], x), dim=1)
+        return stack, (stack,)
+
+    def observe_action(self, state: State, action: Tensor) -> State:
+        return state
+
+
+class GRUEncoder(nn.Module):
+    """The frozen, untrained GRU of R-/RA- algorithms.
+
+    ``forward`` steps it once (sequence length 1); the feature is the normalised
+    observation followed by the top layer's output. For RA- the state also holds the
+    previous action (in [-1, 1] policy units, zeros at episode start) and the GRU's input
+    is ``cat(previous_action, observation)``: the action that led to the observation first.
+    """
+
+    def __init__(self, spec: GRUSpec) -> None:
+        super().__init__()
+        self.spec = spec
+        self.observation_dim = spec.input_dim - (spec.action_dim if spec.with_action else 0)
+        self.feature_dim = self.observation_dim + spec.hidden
+        self.state_names: tuple[str, ...] = (
+            ("hidden", "previous_action") if spec.with_action else ("hidden",)
+        )
+        self.gru = nn.GRU(spec.input_dim, spec.hidden, spec.layers, bias=False)
+        self._initialise()
+        self.requires_grad_(False)
+
+    def _initialise(self) -> None:
+        # PyTorch's own GRU init (uniform ±1/sqrt(hidden)), drawn from a private generator so
+        # that the encoder depends on its seed only, never on the global RNG.
+        generator = torch.Generator().manual_seed(self.spec.seed)
+        bound = 1.0 / math.sqrt(self.spec.hidden)
+        with torch.no_grad():
+            for name, parameter in self.gru.named_parameters():
+                parameter.uniform_(-bound, bound, generator=generator)
+                if name.startswith("weight_hh"):
+                    parameter.mul_(self.spec.recurrent_scale)
+
+    def initial_state(self, batch: int = 1) -> State:
+        hidden = torch.zeros(self.spec.layers, batch, self.spec.hidden)
+        if self.spec.with_action:
+            return hidden, torch.zeros(batch, self.spec.action_dim)
+        return (hidden,)
+
+    def forward(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        gru_input = torch.cat((state[1], x), dim=1) if self.spec.with_action else x
+        output, hidden = self.gru(gru_input.unsqueeze(0), state[0])
+        feature = torch.cat((x, output[0]), dim=1)
+        return feature, (hidden, *state[1:])
+
+    def observe_action(self, state: State, action: Tensor) -> State:
+        if self.spec.with_action:
+            return state[0], action
+        return state
+
+    # -- the artefact -------------------------------------------------------------------
+
+    def weight_arrays(self) -> dict[str, np.ndarray]:
+        """The weights as float32 arrays, in PyTorch's parameter order."""
+        return {
+            name: parameter.detach().numpy().astype(np.float32, copy=True)
+            for name, parameter in self.gru.named_parameters()
+        }
+
+    def content_hash(self) -> str:
+        """SHA-256 over the spec's shape and every weight's bytes (``sha256:<hex>``)."""
+        return _hash_arrays(self.spec, self.weight_arrays())
+
+    def save(self, directory: Path) -> str:
+        """Write ``encoder.npz`` and ``encoder.json`` to ``directory``; return the hash."""
+        directory.mkdir(parents=True, exist_ok=True)
+        weights = self.weight_arrays()
+        digest = _hash_arrays(self.spec, weights)
+        _atomic_write(directory / "encoder.npz", lambda path: np.savez(path, **weights))
+        card = {
+            "format_version": ENCODER_FORMAT_VERSION,
+            "kind": "gru",
+            "spec": asdict(self.spec),
+            "sha256": digest,
+            "parameters": {name: list(array.shape) for name, array in weights.items()},
+        }
+        _atomic_write(
+            directory / "encoder.json",
+            lambda path: path.write_text(json.dumps(card, indent=2) + "\n"),
+        )
+        return digest
+
+    @classmethod
+    def load(cls, directory: Path) -> GRUEncoder:
+        """Rebuild the encoder saved in ``directory``; ValueError if it is damaged."""
+        card_path = directory / "encoder.json"
+        if not card_path.is_file():
+            raise ValueError(f"{directory} holds no encoder artefact (encoder.json missing)")
+        card = json.loads(card_path.read_text())
+        if card.get("format_version") != ENCODER_FORMAT_VERSION:
+            raise ValueError(
+                f"{card_path}: encoder format {card.get('format_version')} is not "
+                f"{ENCODER_FORMAT_VERSION}; this robotkit cannot read it"
+            )
+        spec = GRUSpec(**card["spec"])
+        with np.load(directory / "encoder.npz") as archive:
+            weights = {name: archive[name] for name in archive.files}
+        digest = _hash_arrays(spec, weights)
+        if digest != card["sha256"]:
+            raise ValueError(
+                f"{directory}: encoder weights do not match their hash "
+                f"({digest} != {card['sha256']}); the artefact is damaged"
+            )
+        encoder = cls(spec)
+        with torch.no_grad():
+            for name, parameter in encoder.gru.named_parameters():
+                parameter.copy_(torch.from_numpy(weights[name]))
+        return encoder
+
+
+def _hash_arrays(spec: GRUSpec, weights: dict[str, np.ndarray]) -> str:
+    digest = hashlib.sha256(json.dumps(asdict(spec), sort_keys=True).encode())
+    for name in sorted(weights):
+        array = np.ascontiguousarray(weights[name], dtype="<f4")
+        digest.update(name.encode())
+        digest.update(str(array.shape).encode())
+        digest.update(array.tobytes())
+    return "sha256:" + digest.hexdigest()
+
+
+def _atomic_write(path: Path, write: object) -> None:
+    """Write via a temporary file in the same folder, then rename over ``path``."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
+    write(tmp)  # type: ignore[operator]
+    tmp.replace(path)
+
+
+Encoder = IdentityEncoder | StackEncoder | GRUEncoder

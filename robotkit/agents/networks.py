@@ -1,0 +1,92 @@
+"""The small networks every algorithm is built from (256-256 ReLU MLPs by default)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
+    """Linear-ReLU layers of the widths in ``hidden``, then a linear output layer."""
+    layers: list[nn.Module] = []
+    width = in_dim
+    for size in hidden:
+        layers += [nn.Linear(width, size), nn.ReLU()]
+        width = size
+    layers.append(nn.Linear(width, out_dim))
+    return nn.Sequential(*layers)
+
+
+class DeterministicActor(nn.Module):
+    """π(feature) in [-1, 1] through tanh (TD3, DDPG)."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(feature_dim, hidden, action_dim)
+
+    def forward(self, feature: Tensor) -> Tensor:
+        return torch.tanh(self.net(feature))
+
+
+class QCritic(nn.Module):
+    """Q(feature, action) of a continuous action."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(feature_dim + action_dim, hidden, 1)
+
+    def forward(self, feature: Tensor, action: Tensor) -> Tensor:
+        return self.net(torch.cat((feature, action), dim=1))
+
+
+LOG_STD_MIN = -5.0
+LOG_STD_MAX = 2.0
+"""Bounds on the Gaussian actor's log std (CleanRL's sac_continuous_action.py)."""
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+
+class GaussianActor(nn.Module):
+    """SAC's tanh-squashed Gaussian policy; ``forward`` is its deterministic mode."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.trunk = mlp(feature_dim, hidden[:-1], hidden[-1])
+        self.mean = nn.Linear(hidden[-1], action_dim)
+        self.log_std = nn.Linear(hidden[-1], action_dim)
+
+    def _heads(self, feature: Tensor) -> tuple[Tensor, Tensor]:
+        h = torch.relu(self.trunk(feature))
+        log_std = torch.tanh(self.log_std(h))
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)
+        return self.mean(h), log_std
+
+    def forward(self, feature: Tensor) -> Tensor:
+        mean, _ = self._heads(feature)
+        return torch.tanh(mean)
+
+    def sample(self, feature: Tensor) -> tuple[Tensor, Tensor]:
+        """A reparameterised action in [-1, 1] and its log-probability [B, 1]."""
+        mean, log_std = self._heads(feature)
+        std = log_std.exp()
+        noise = torch.randn_like(mean)
+        pre_tanh = mean + std * noise
+        action = torch.tanh(pre_tanh)
+        # log N(pre_tanh; mean, std) minus the tanh Jacobian, summed over action dims
+        log_prob = (-0.5 * noise.pow(2) - log_std - _HALF_LOG_2PI) - torch.log1p(
+            -action.pow(2) + 1e-6
+        )
+        return action, log_prob.sum(dim=1, keepdim=True)
+
+
+class QNetwork(nn.Module):
+    """Q(feature, ·) over a discrete action set (DQN)."""
+
+    def __init__(self, feature_dim: int, n_actions: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(feature_dim, hidden, n_actions)
+
+    def forward(self, feature: Tensor) -> Tensor:
+        return self.net(feature)

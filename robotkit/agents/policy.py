@@ -1,0 +1,182 @@
+"""The acting policy of a trained run, as one traceable ``torch.nn.Module``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from robotkit._version import __version__
+from robotkit.agents.encoder import (
+    Encoder,
+    GRUEncoder,
+    GRUSpec,
+    IdentityEncoder,
+    StackEncoder,
+)
+from robotkit.agents.networks import DeterministicActor, GaussianActor, QNetwork
+from robotkit.agents.registry import get_algo
+from robotkit.robots import RobotSpec, get_robot
+
+if TYPE_CHECKING:
+    from robotkit.train.config import TrainConfig
+
+
+class TorchPolicy(nn.Module):
+    """The deterministic acting policy, one env step at a time.
+
+    Contract (``robotkit.export`` and ``robotkit.runtime`` rely on it):
+
+    - It holds, in order of use: observation normalisation (buffers ``obs_mean``,
+      ``obs_std``: ``x = (observation - obs_mean) / obs_std``), the frozen feature encoder
+      (a GRU with ``bias=False`` stepped with sequence length 1, a stack of observations, or
+      nothing), the actor (or the Q-network), and ``action_scale``/``action_bias`` buffers
+      (CleanRL style), so actions come out in the robot's action units.
+    - Attributes: ``robot: str``, ``algo: str``, ``discrete: bool``,
+      ``observation_dim: int``, ``action_dim: int`` (discrete: the number of actions),
+      ``state_names: tuple[str, ...]``: ``("hidden",)`` for r-td3/r-dqn,
+      ``("hidden", "previous_action")`` for ra-td3, ``("observation_stack",)`` for
+      stack-td3, ``()`` for td3/sac/ddpg/dqn.
+    - ``initial_state(batch=1)`` returns the state tensors (zeros, float32) in that order:
+      ``hidden`` is ``[layers, B, hidden]``, ``previous_action`` ``[B, action_dim]`` (in
+      [-1, 1] policy units), ``observation_stack`` ``[B, k * observation_dim]``.
+    - ``forward(observation[B, observation_dim], *state) -> (action, *new_state)``; the
+      action is float32 ``[B, action_dim]`` for continuous algorithms, and for discrete
+      ones (dqn, r-dqn) the Q-values ``[B, n_actions]`` (the exporter adds the argmax).
+      Only plain torch ops, so ``torch.onnx.export`` can trace it.
+    - ``metadata() -> dict[str, str]``: robot, algo, observation layout, normalisation
+      (mean/std as JSON), encoder hash, robotkit version, run directory name.
+    """
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        algo: str,
+        encoder: Encoder,
+        actor: nn.Module,
+        obs_mean: np.ndarray,
+        obs_std: np.ndarray,
+        encoder_hash: str = "",
+        run_name: str = "",
+    ) -> None:
+        super().__init__()
+        info = get_algo(algo)
+        self.robot = robot.name
+        self.algo = algo
+        self.discrete = info.discrete
+        self.observation_dim = robot.observation_dim
+        self.action_dim = len(robot.discrete_actions) if info.discrete else robot.action_dim
+        self.state_names: tuple[str, ...] = tuple(encoder.state_names)
+        self.observation_names = tuple(f.name for f in robot.observation_fields)
+        self.encoder_hash = encoder_hash
+        self.run_name = run_name
+        self.encoder = encoder
+        self.actor = actor
+        self.register_buffer("obs_mean", torch.as_tensor(obs_mean, dtype=torch.float32))
+        self.register_buffer("obs_std", torch.as_tensor(obs_std, dtype=torch.float32))
+        # Every robot's continuous actions lie in [-1, 1] (RobotSpec), hence scale 1, bias 0;
+        # the buffers keep the graph correct should a robot ever differ.
+        self.register_buffer("action_scale", torch.ones(robot.action_dim))
+        self.register_buffer("action_bias", torch.zeros(robot.action_dim))
+
+    def initial_state(self, batch: int = 1) -> tuple[Tensor, ...]:
+        return self.encoder.initial_state(batch)
+
+    def normalise(self, observation: Tensor) -> Tensor:
+        return (observation - self.obs_mean) / self.obs_std
+
+    def forward(self, observation: Tensor, *state: Tensor) -> tuple[Tensor, ...]:
+        feature, new_state = self.encoder(self.normalise(observation), state)
+        out = self.actor(feature)
+        if self.discrete:
+            return (out, *new_state)
+        new_state = self.encoder.observe_action(new_state, out)
+        return (out * self.action_scale + self.action_bias, *new_state)
+
+    def metadata(self) -> dict[str, str]:
+        return {
+            "robot": self.robot,
+            "algo": self.algo,
+            "discrete": json.dumps(self.discrete),
+            "observation_layout": json.dumps(list(self.observation_names)),
+            "normalisation": json.dumps(
+                {"mean": self.obs_mean.tolist(), "std": self.obs_std.tolist()}
+            ),
+            "state_names": json.dumps(list(self.state_names)),
+            "encoder_hash": self.encoder_hash,
+            "robotkit_version": __version__,
+            "torch_version": torch.__version__,
+            "run_dir": self.run_name,
+        }
+
+
+def observation_normalisation(robot: RobotSpec, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std such that ``(obs - mean) / std`` maps each field's bounds to [-1, 1]
+    (``bounds``), or the identity (``none``)."""
+    if mode == "none":
+        return np.zeros(robot.observation_dim, np.float32), np.ones(
+            robot.observation_dim, np.float32
+        )
+    if mode != "bounds":
+        raise ValueError(f"unknown observation normalisation {mode!r} (bounds, none)")
+    low, high = robot.observation_low, robot.observation_high
+    return ((high + low) / 2).astype(np.float32), ((high - low) / 2).astype(np.float32)
+
+
+def build_encoder(config: TrainConfig, robot: RobotSpec) -> Encoder:
+    """A fresh encoder for ``config`` (a GRU is initialised from ``encoder_seed``)."""
+    kind = get_algo(config.algo).encoder
+    if kind == "none":
+        return IdentityEncoder(robot.observation_dim)
+    if kind == "stack":
+        return StackEncoder(robot.observation_dim, config.stack_k)
+    with_action = kind == "gru-action"
+    action_dim = robot.action_dim if with_action else 0
+    return GRUEncoder(
+        GRUSpec(
+            input_dim=robot.observation_dim + action_dim,
+            hidden=config.encoder_hidden,
+            layers=config.encoder_layers,
+            with_action=with_action,
+            action_dim=action_dim,
+            recurrent_scale=config.recurrent_scale,
+            seed=config.encoder_seed if config.encoder_seed is not None else config.seed,
+        )
+    )
+
+
+def build_policy(
+    config: TrainConfig,
+    encoder: Encoder | None = None,
+    run_name: str = "",
+) -> TorchPolicy:
+    """The policy of a resolved ``config``, with fresh actor weights (the global RNG)."""
+    robot = get_robot(config.robot)
+    info = get_algo(config.algo)
+    encoder = encoder if encoder is not None else build_encoder(config, robot)
+    actor: nn.Module
+    if info.family == "dqn":
+        actor = QNetwork(encoder.feature_dim, len(robot.discrete_actions), config.hidden)
+    elif info.family == "sac":
+        actor = GaussianActor(encoder.feature_dim, robot.action_dim, config.hidden)
+    else:
+        actor = DeterministicActor(encoder.feature_dim, robot.action_dim, config.hidden)
+    mean, std = observation_normalisation(robot, config.observation_norm)
+    digest = encoder.content_hash() if isinstance(encoder, GRUEncoder) else ""
+    return TorchPolicy(robot, config.algo, encoder, actor, mean, std, digest, run_name)
+
+
+def load_policy(run_dir: Path, checkpoint: str = "latest") -> TorchPolicy:
+    """Rebuild the acting policy of the run in ``run_dir`` from one of its checkpoints.
+
+    ``checkpoint`` is ``"latest"`` or a checkpoint's folder name (``step_00010000``). A
+    directory that is not a robotkit run gives a ValueError saying so.
+    """
+    from robotkit.train.rundir import RunDir
+
+    run = RunDir.open(Path(run_dir))
+    return run.load_policy(checkpoint)

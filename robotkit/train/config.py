@@ -1,0 +1,177 @@
+"""The training configuration: one frozen dataclass, resolved and written to the run dir.
+
+Defaults and where they come from (docs/training.md repeats this):
+
+- TD3: Fujimoto's reference implementation (github.com/sfujim/TD3, ``main.py``/``TD3.py``,
+  2019+): Adam lr 3e-4, batch 256, 256-256 ReLU nets, γ 0.99, τ 0.005, policy noise 0.2,
+  noise clip 0.5, policy delay 2, Gaussian exploration noise 0.1, 25k random warm-up steps,
+  evaluation every 5,000 steps over 10 episodes, 1M replay.
+- R-/RA-: the paper (Algorithm 1, section IV): 3-layer GRU, hidden 128, untrained; actor
+  and critic gradients clipped at 0.1; the authors' later code: ``bias=False``.
+- SAC: Haarnoja et al. 2018 ("SAC: algorithms and applications"): lr 3e-4 for actor,
+  critics and temperature, batch 256, τ 0.005, target entropy −dim(A).
+- DDPG: Fujimoto's ``OurDDPG.py`` (TD3 repo): lr 3e-4, batch 256, τ 0.005, one critic,
+  exploration noise 0.1, here with the same 256-256 nets as TD3 for a fair comparison.
+- DQN: CleanRL's ``dqn.py`` (classic control): lr 2.5e-4, batch 128, hard target update
+  every 500 steps, ε from 1 to 0.05 over half the run, one update every 10 steps, 10k
+  warm-up steps; Double-DQN targets (van Hasselt et al. 2016).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from robotkit.agents.registry import get_algo
+
+OBSERVATION_NORMS = ("bounds", "none")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on. ``None`` fields take the algorithm's default
+    in :meth:`resolved`; the run directory's ``config.json`` holds the resolved values."""
+
+    robot: str = "pendulum"
+    """Robot name (``robotkit envs`` lists them)."""
+    algo: str = "r-td3"
+    """Algorithm: td3, r-td3, ra-td3, stack-td3, sac, ddpg, dqn, r-dqn."""
+    steps: int = 200_000
+    """Total env steps of the run (warm-up included)."""
+    seed: int = 0
+    """Seeds the networks, exploration, replay sampling and the training env."""
+    device: str = "twin"
+    """Device URL passed to ``gymnasium.make(..., device=...)``."""
+
+    # -- the update rules --------------------------------------------------------------
+    warmup_steps: int | None = None
+    """Random-action steps before learning starts (TD3: 25,000; DQN: 10,000)."""
+    batch_size: int | None = None
+    """Minibatch size (256; DQN 128)."""
+    learning_rate: float | None = None
+    """Adam learning rate of every network (3e-4; DQN 2.5e-4)."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of actor and critic."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target networks (continuous algorithms)."""
+    policy_noise: float = 0.2
+    """TD3 target policy smoothing noise (std, in action units)."""
+    noise_clip: float = 0.5
+    """TD3 clip of the target smoothing noise."""
+    policy_delay: int = 2
+    """TD3: critic updates per actor and target update."""
+    exploration_noise: float = 0.1
+    """TD3/DDPG: std of the Gaussian noise added to actions while collecting."""
+    grad_clip: float | None = None
+    """Max gradient norm for actor and critic; R-/RA-: 0.1 (the paper); others: none."""
+    update_every: int | None = None
+    """Env steps between gradient updates (1; DQN 10)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity in transitions."""
+    target_update_interval: int = 500
+    """DQN: env steps between hard target-network copies."""
+    epsilon_start: float = 1.0
+    """DQN: initial exploration rate."""
+    epsilon_end: float = 0.05
+    """DQN: final exploration rate."""
+    exploration_fraction: float = 0.5
+    """DQN: fraction of the run over which ε decays linearly."""
+
+    # -- the feature encoder -------------------------------------------------------------
+    observation_norm: str = "bounds"
+    """``bounds``: map each observation field's [low, high] to [-1, 1]; ``none``: raw."""
+    encoder_hidden: int = 128
+    """GRU hidden width (the paper: 128; 256 for complex tasks)."""
+    encoder_layers: int = 3
+    """GRU layers (the paper: 3)."""
+    recurrent_scale: float = 1.0
+    """Factor on the GRU's recurrent weights after init (< 1: shorter memory)."""
+    encoder_seed: int | None = None
+    """Seed of the GRU's weights (default: ``seed``)."""
+    stack_k: int = 4
+    """stack-td3: observations concatenated."""
+
+    # -- evaluation, checkpoints, threads ----------------------------------------------------
+    eval_interval: int = 5_000
+    """Env steps between evaluations (the paper and TD3: 5,000)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation, without exploration, on a separately seeded env."""
+    checkpoint_interval: int = 10_000
+    """Env steps between checkpoints (a kill loses at most this many)."""
+    torch_threads: int = 1
+    """``torch.set_num_threads``: one is fastest for these small networks."""
+    seed_replay: str | None = None
+    """A run directory whose replay seeds this run's (its encoder is adopted too)."""
+
+    def resolved(self) -> TrainConfig:
+        """The config with every ``None`` default filled in for its algorithm; validated."""
+        info = get_algo(self.algo)
+        dqn = info.family == "dqn"
+        changes: dict[str, Any] = {}
+
+        def default(name: str, value: Any) -> None:
+            if getattr(self, name) is None:
+                changes[name] = value
+
+        default("warmup_steps", 10_000 if dqn else 25_000)
+        default("batch_size", 128 if dqn else 256)
+        default("learning_rate", 2.5e-4 if dqn else 3e-4)
+        default("update_every", 10 if dqn else 1)
+        default("encoder_seed", self.seed)
+        if self.grad_clip is None and info.encoder.startswith("gru"):
+            changes["grad_clip"] = 0.1
+        config = dataclasses.replace(self, hidden=tuple(self.hidden), **changes)
+        config.validate()
+        return config
+
+    def validate(self) -> None:
+        """Raise a one-line ValueError for a value no run can use."""
+        get_algo(self.algo)
+        positive = {
+            "steps": self.steps,
+            "batch_size": self.batch_size,
+            "buffer_size": self.buffer_size,
+            "eval_interval": self.eval_interval,
+            "eval_episodes": self.eval_episodes,
+            "checkpoint_interval": self.checkpoint_interval,
+            "encoder_hidden": self.encoder_hidden,
+            "encoder_layers": self.encoder_layers,
+            "stack_k": self.stack_k,
+            "policy_delay": self.policy_delay,
+            "update_every": self.update_every,
+            "torch_threads": self.torch_threads,
+        }
+        for name, value in positive.items():
+            if value is not None and value < 1:
+                raise ValueError(f"{name.replace('_', '-')} must be at least 1, got {value}")
+        if self.warmup_steps is not None and self.warmup_steps < 0:
+            raise ValueError(f"warmup-steps must be >= 0, got {self.warmup_steps}")
+        if self.observation_norm not in OBSERVATION_NORMS:
+            raise ValueError(
+                f"observation-norm must be one of {', '.join(OBSERVATION_NORMS)}, "
+                f"got {self.observation_norm!r}"
+            )
+        if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
+            raise ValueError("gamma and tau must lie in (0, 1]")
+        if self.grad_clip is not None and self.grad_clip <= 0:
+            raise ValueError(f"grad-clip must be positive, got {self.grad_clip}")
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str) -> TrainConfig:
+        data = json.loads(text)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"config has unknown fields: {', '.join(unknown)}")
+        if "hidden" in data:
+            data["hidden"] = tuple(data["hidden"])
+        return cls(**data)
