@@ -1,0 +1,165 @@
+"""Per-unit calibration: the record a board keeps in flash, and how ``calibrate`` finds it.
+
+The record's layout and fields are in ``robotkit/protocol/messages.json``
+(``calibration_record``): record version, robot kind, value count, then one float32 per
+field in the robot's order, then a CRC-16 of all of it. A host keeps the same record as a
+small JSON file (``save``/``load``) with the checksum beside the values.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robotkit.protocol.framing import crc16
+from robotkit.protocol.messages import ROBOT_KIND_OF, RobotKind, table
+
+RECORD_VERSION = 1
+_HEAD = struct.Struct("<BBBB")
+
+
+class CalibrationError(ValueError):
+    """A calibration record that is damaged or belongs to another robot."""
+
+
+def calibration_fields(robot: str) -> tuple[tuple[str, float], ...]:
+    """(name, default) of each calibration field of ``robot``, in record order."""
+    fields = table()["calibration_record"]["fields"]
+    if robot not in fields:
+        raise CalibrationError(f"no calibration fields for robot {robot!r}")
+    return tuple((f["name"], float(f["default"])) for f in fields[robot])
+
+
+@dataclass(frozen=True)
+class CalibrationRecord:
+    """One unit's calibration values, by field name."""
+
+    robot: str
+    values: Mapping[str, float] = field(default_factory=dict)
+    """Every field of the robot; :meth:`default` fills them from the table."""
+
+    def __post_init__(self) -> None:
+        names = [name for name, _ in calibration_fields(self.robot)]
+        if list(self.values) != names:
+            raise CalibrationError(
+                f"{self.robot} calibration needs fields {names}, got {list(self.values)}"
+            )
+        for name, value in self.values.items():
+            if not math.isfinite(value):
+                raise CalibrationError(f"calibration field {name} must be finite, got {value}")
+
+    @classmethod
+    def default(cls, robot: str) -> CalibrationRecord:
+        return cls(robot, dict(calibration_fields(robot)))
+
+    def replace(self, **changes: float) -> CalibrationRecord:
+        unknown = set(changes) - set(self.values)
+        if unknown:
+            raise CalibrationError(f"unknown calibration fields: {sorted(unknown)}")
+        return CalibrationRecord(self.robot, {**self.values, **changes})
+
+    # -- wire form -------------------------------------------------------------------------
+    def to_bytes(self) -> bytes:
+        kind = ROBOT_KIND_OF[self.robot]
+        body = _HEAD.pack(RECORD_VERSION, kind, len(self.values), 0)
+        body += np.asarray(list(self.values.values()), dtype="<f4").tobytes()
+        return body + crc16(body).to_bytes(2, "little")
+
+    @classmethod
+    def from_bytes(cls, data: bytes, robot: str) -> CalibrationRecord:
+        """Parse and check a record; ``robot`` is the robot it must belong to."""
+        if len(data) < _HEAD.size + 2:
+            raise CalibrationError(f"calibration record of {len(data)} bytes is too short")
+        stored = int.from_bytes(data[-2:], "little")
+        if crc16(data[:-2]) != stored:
+            raise CalibrationError("calibration record checksum does not match")
+        version, kind, count, _ = _HEAD.unpack_from(data)
+        if version != RECORD_VERSION:
+            raise CalibrationError(f"calibration record version {version} (expected 1)")
+        expected = ROBOT_KIND_OF.get(robot)
+        if kind != expected:
+            name = RobotKind(kind).name.lower() if kind in RobotKind._value2member_map_ else kind
+            raise CalibrationError(f"calibration record is for robot {name}, not {robot}")
+        fields = calibration_fields(robot)
+        if count != len(fields) or len(data) != _HEAD.size + 4 * count + 2:
+            raise CalibrationError(
+                f"calibration record holds {count} values, {robot} needs {len(fields)}"
+            )
+        values = np.frombuffer(data[_HEAD.size : -2], dtype="<f4")
+        return cls(robot, {name: float(v) for (name, _), v in zip(fields, values, strict=True)})
+
+    # -- file form -------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        """Write a JSON calibration file (atomic: written beside, then renamed)."""
+        path = Path(path)
+        document = {
+            "robot": self.robot,
+            "record_version": RECORD_VERSION,
+            "values": dict(self.values),
+            "crc16": f"0x{int.from_bytes(self.to_bytes()[-2:], 'little'):04X}",
+        }
+        temporary = path.with_name(path.name + ".tmp")
+        temporary.write_text(json.dumps(document, indent=2) + "\n", "utf-8")
+        temporary.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> CalibrationRecord:
+        try:
+            document: dict[str, Any] = json.loads(Path(path).read_text("utf-8"))
+            record = cls(
+                str(document["robot"]), {k: float(v) for k, v in document["values"].items()}
+            )
+            checksum = int(str(document["crc16"]), 16)
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise CalibrationError(f"cannot read calibration file {path}: {error}") from None
+        if int.from_bytes(record.to_bytes()[-2:], "little") != checksum:
+            raise CalibrationError(f"calibration file {path}: checksum does not match the values")
+        return record
+
+
+# -- measuring ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EncoderZero:
+    """Result of :func:`zero_pendulum_encoder`."""
+
+    old_offset_counts: float
+    new_offset_counts: float
+    measured_angle_rad: float
+    """Where the pendulum read (with the old offset) while it hung."""
+    resultant: float
+    """Length of the mean (cos, sin) vector: near 1 when it hung still, near 0 spinning."""
+
+
+def zero_pendulum_encoder(
+    record: CalibrationRecord,
+    observations: np.ndarray,
+    encoder_counts: int = 1024,
+    min_resultant: float = 0.3,
+) -> EncoderZero:
+    """New ``encoder_offset_counts`` from observations taken with the pendulum hanging.
+
+    Hanging must read θ = π (upright 0). The circular mean of the measured angles is used,
+    so a pendulum still swinging symmetrically about the bottom measures right too.
+    """
+    if record.robot != "pendulum":
+        raise CalibrationError("the encoder zero is a pendulum calibration")
+    cos_sin = np.asarray(observations, dtype=np.float64)[:, :2]
+    mean = cos_sin.mean(axis=0)
+    resultant = float(np.hypot(*mean))
+    if resultant < min_resultant:
+        raise CalibrationError(
+            f"the pendulum was not hanging still (mean vector length {resultant:.2f}): "
+            "let it come to rest and measure again"
+        )
+    measured = math.atan2(mean[1], mean[0])
+    error = math.remainder(measured - math.pi, 2 * math.pi)
+    old = record.values["encoder_offset_counts"]
+    new = (old + error / (2 * math.pi) * encoder_counts) % encoder_counts
+    return EncoderZero(old, new, measured, resultant)
