@@ -10,7 +10,8 @@ double precision, evaluated in the order written:
   clamped value, ``(clamped − home[i]) / range[i]``, so the filter never winds up beyond a
   limit. While a halting condition is in force actions are acknowledged but not applied.
 - **Tick** (:meth:`QuadrupedMcu.tick`, on the stream schedule): servo ADC counts become joint
-  angles, ``home[i] + (2·counts/(N − 1) − 1)·feedback_half``. Yaw is the IMU yaw minus the
+  angles, ``home[i] + (2·counts/(N − 1) − 1)·feedback_half``; the calibrated IMU offsets are
+  subtracted from pitch and roll. Yaw is the IMU yaw minus the
   reference captured at the first tick after :meth:`~QuadrupedMcu.stop_servos` or
   :meth:`~QuadrupedMcu.release_servos` (and minus the commanded heading), wrapped to
   (-π, π]; Δyaw is the wrapped change since the previous tick; Δd is the position change
@@ -30,6 +31,10 @@ double precision, evaluated in the order written:
   robot lies on its side. On entering WATCHDOG or LOW_BATTERY, and while TILT holds, the
   filter states are set to what the servos are told to do (or, limp, to where they are),
   so actions resume without a jump.
+
+The calibration record's ``servo_trim_i`` corrects a servo horn's mounting offset: the board
+glue adds it when it turns a set point into a PWM pulse, so everything here works in true
+joint angles.
 """
 
 from __future__ import annotations
@@ -91,6 +96,10 @@ class QuadrupedMcuConfig:
     """ADC counts over a servo's full feedback travel."""
     feedback_half_rad: float = SERVO_FEEDBACK_HALF_RAD
     """Half the feedback travel: counts 0 and N-1 read ``home ∓ feedback_half_rad``."""
+    imu_pitch_offset_rad: float = 0.0
+    """Pitch the IMU reads with the robot standing level; subtracted from every reading."""
+    imu_roll_offset_rad: float = 0.0
+    """Roll the IMU reads with the robot standing level; subtracted from every reading."""
     heading_rad: float = 0.0
     """Commanded heading, relative to where the robot faced at the episode's start."""
     tilt_limit_rad: float = TILT_LIMIT_RAD
@@ -261,6 +270,8 @@ class QuadrupedMcu:
         if len(servo_counts) != SERVO_COUNT:
             raise ValueError(f"need {SERVO_COUNT} servo readings, got {len(servo_counts)}")
         cfg = self.config
+        pitch = pitch - cfg.imu_pitch_offset_rad
+        roll = roll - cfg.imu_roll_offset_rad
         joints = [self.counts_to_joint(i, c) for i, c in enumerate(servo_counts)]
         yaw_rel, yaw_delta, distance_delta = self._derive(yaw, x, y)
 

@@ -1,0 +1,227 @@
+"""The quadruped twin: MuJoCo plant + the virtual quadruped MCU, stepped in lockstep."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+
+from robotkit.devices.base import Action, Reading
+from robotkit.devices.twin.plant import MujocoPlant
+from robotkit.devices.twin.realism import TwinRealism
+from robotkit.mcu.quadruped import QuadrupedMcu, QuadrupedMcuConfig, QuadrupedTick
+from robotkit.robots.quadruped import (
+    BATTERY_NOMINAL_V,
+    QUADRUPED,
+    SERVO_NAMES,
+    TILT_LIMIT_RAD,
+)
+
+SERVO_STOP_S = 2.0
+"""Between episodes the servos hold the standing pose for this long while the robot settles."""
+
+FALLEN_HEIGHT_M = 0.06
+"""A torso centre below this (standing: 0.135 m) counts as fallen when deciding whether a
+reset must put the robot back on its feet."""
+
+_ACTUATION = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+
+
+class QuadrupedTwin:
+    """Behaves as a quadruped board does, with the MuJoCo plant in place of the hardware.
+
+    One :meth:`step` is one 50 ms control period: the action reaches the MCU after the
+    (jittered) latency, the MCU filters, maps and clamps it and moves the 8 servos, and the
+    period ends with a stream tick whose reading the MCU derives from quantised, noisy
+    servo feedback, a noisy and drifting IMU, the torso's true position (the position
+    source) and the battery voltage.
+
+    A reset stands the robot up at the ``home`` keyframe when it has fallen, on the first
+    reset and on every seeded one (a person puts the robot back on its feet); otherwise it
+    stays where the last episode left it. Either way the servos then hold the standing pose
+    for 2 s of simulated time while the MCU keeps streaming.
+    """
+
+    spec = QUADRUPED
+    discrete = False
+
+    def __init__(
+        self,
+        realism: TwinRealism | None = None,
+        mcu_config: QuadrupedMcuConfig | None = None,
+        battery_voltage_v: float = BATTERY_NOMINAL_V,
+        start_noise_rad: float = 0.05,
+        camera: str = "track",
+        discrete: bool = False,
+    ) -> None:
+        if discrete:
+            raise ValueError("the quadruped has no discrete actions")
+        self.realism = realism or TwinRealism()
+        base = mcu_config or QuadrupedMcuConfig()
+        self.mcu_config = replace(base, feedback_counts=self.realism.arm_counts)
+        self.mcu = QuadrupedMcu(self.mcu_config)
+        self.battery_voltage_v = battery_voltage_v
+        """Battery voltage the MCU reads; lower it below the cut-off to see the servos go limp."""
+        self.start_noise_rad = start_noise_rad
+        self.camera = camera
+        self.plant = MujocoPlant("quadruped")
+        self._substeps = self.plant.substeps(QUADRUPED.control_period_s)
+        model = self.plant.model
+        self._servo_q = np.array([self.plant.joint_qpos_address(n) for n in SERVO_NAMES])
+        self._actuators = np.array([model.actuator(n).id for n in SERVO_NAMES])
+        self._root_q = self.plant.joint_qpos_address("root")
+        self._torso = model.body("torso").id
+        self._imu = model.site("imu").id
+        self._delay_steps = self._steps_for(self.realism.observation_delay_s)
+        self._rng = np.random.default_rng()
+        self._drift_sign = 1.0
+        self._episode_start_s = 0.0
+        self._seq = 0
+        self._ack_seq = -1
+        self._started = False
+
+    # -- physics getters (dm_control style: names, not indices) ---------------------------
+    def servo_angles(self) -> np.ndarray:
+        """True joint angle of each servo in rad, in servo order."""
+        angles: np.ndarray = self.plant.data.qpos[self._servo_q].copy()
+        return angles
+
+    def torso_position(self) -> np.ndarray:
+        """World position of the torso's centre in m."""
+        position: np.ndarray = self.plant.data.xpos[self._torso].copy()
+        return position
+
+    def torso_height(self) -> float:
+        return float(self.plant.data.xpos[self._torso][2])
+
+    def orientation(self) -> tuple[float, float, float]:
+        """True (yaw, pitch, roll) of the IMU in rad, Z-Y-X Tait-Bryan angles."""
+        r = self.plant.data.site_xmat[self._imu]  # row-major 3x3, body to world
+        yaw = math.atan2(r[3], r[0])
+        pitch = math.asin(max(-1.0, min(1.0, -r[6])))
+        roll = math.atan2(r[7], r[8])
+        return yaw, pitch, roll
+
+    def now_us(self) -> int:
+        return round(self.plant.data.time * 1e6)
+
+    def fallen(self) -> bool:
+        _, pitch, roll = self.orientation()
+        tilted = abs(pitch) > TILT_LIMIT_RAD or abs(roll) > TILT_LIMIT_RAD
+        return tilted or self.torso_height() < FALLEN_HEIGHT_M
+
+    # -- sensors --------------------------------------------------------------------------
+    def _read_servos(self) -> list[int]:
+        cfg = self.mcu_config
+        full = cfg.feedback_counts - 1
+        home = np.asarray(cfg.servo_home_rad)
+        exact = (self.servo_angles() - home) / cfg.feedback_half_rad
+        counts = (exact + 1.0) * 0.5 * full
+        if self.realism.arm_noise_counts:
+            counts += self._rng.normal(0.0, self.realism.arm_noise_counts, counts.shape)
+        return [int(c) for c in np.clip(np.rint(counts), 0, full)]
+
+    def _read_imu(self) -> tuple[float, float, float]:
+        yaw, pitch, roll = self.orientation()
+        drift = self.realism.imu_drift_rad_s * (self.plant.data.time - self._episode_start_s)
+        yaw += self._drift_sign * drift
+        noise = self.realism.imu_noise_rad
+        if noise:
+            d_yaw, d_pitch, d_roll = self._rng.normal(0.0, noise, 3)
+            yaw, pitch, roll = yaw + d_yaw, pitch + d_pitch, roll + d_roll
+        return yaw, pitch, roll
+
+    def _steps_for(self, seconds: float) -> int:
+        return min(self._substeps, max(0, round(seconds / self.plant.timestep_s)))
+
+    def _drive(self, set_points: tuple[float, ...], limp: bool) -> None:
+        self.plant.data.ctrl[self._actuators] = set_points
+        flags = self.plant.model.opt.disableflags
+        self.plant.model.opt.disableflags = flags | _ACTUATION if limp else flags & ~_ACTUATION
+
+    def _tick(self) -> Reading:
+        yaw, pitch, roll = self._read_imu()
+        x, y, _ = self.plant.data.xpos[self._torso]
+        tick: QuadrupedTick = self.mcu.tick(
+            self.now_us(),
+            self._read_servos(),
+            yaw,
+            pitch,
+            roll,
+            float(x),
+            float(y),
+            self.battery_voltage_v,
+        )
+        self._drive(tick.set_points_rad, tick.limp)
+        self._seq += 1
+        return Reading(
+            observation=np.asarray(tick.observation, dtype=np.float32),
+            device_time_us=self.now_us(),
+            seq=self._seq,
+            ack_seq=self._ack_seq,
+            safety=tick.safety,
+        )
+
+    def _tick_after(self, steps: int) -> Reading:
+        self.plant.step(steps)
+        return self._tick()
+
+    # -- device interface ------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Reading:
+        """New episode: stand the robot up if needed, hold the standing pose for 2 s of
+        simulated time (the MCU streaming throughout), release the servos, return the first
+        reading (yaw 0, Δyaw 0, Δd 0)."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if seed is not None or not self._started or self.fallen():
+            self._stand_up(restart_clock=seed is not None)
+            self._started = True
+        self._drift_sign = 1.0 if self._rng.random() < 0.5 else -1.0
+        self._episode_start_s = self.plant.data.time
+        self._drive(self.mcu.stop_servos(), limp=False)
+        for _ in range(round(SERVO_STOP_S / QUADRUPED.control_period_s) - 1):
+            self._tick_after(self._substeps)
+        self.mcu.release_servos(self.now_us())
+        return self._tick_after(self._substeps)
+
+    def _stand_up(self, restart_clock: bool) -> None:
+        """Put the robot at the ``home`` keyframe with slightly perturbed joints. The device
+        clock restarts at 0 only for a seeded reset (a fresh start, as the pendulum twin)."""
+        time = self.plant.data.time
+        self.plant.reset_to_keyframe("home")
+        data = self.plant.data
+        if not restart_clock:
+            data.time = time
+        if self.start_noise_rad:
+            data.qpos[self._servo_q] += self._rng.normal(0.0, self.start_noise_rad, 8)
+        mujoco.mj_forward(self.plant.model, data)
+        self.mcu = QuadrupedMcu(self.mcu_config)
+        self._seq = 0
+        self._ack_seq = -1
+
+    def step(self, action: Action) -> Reading:
+        values = np.asarray(action, dtype=np.float64).reshape(-1)
+        latency = self.realism.action_latency_s
+        if self.realism.action_jitter_s:
+            jitter = self.realism.action_jitter_s
+            latency += self._rng.uniform(-jitter, jitter)
+        latency_steps = self._steps_for(latency)
+        self.plant.step(latency_steps)
+        set_points = self.mcu.on_action(values.tolist(), self.now_us())
+        self.plant.data.ctrl[self._actuators] = set_points
+        self._ack_seq = self._seq
+        sample_steps = max(0, self._substeps - latency_steps - self._delay_steps)
+        reading = self._tick_after(sample_steps)
+        self.plant.step(self._substeps - latency_steps - sample_steps)
+        return reading
+
+    def render(self) -> np.ndarray:
+        return self.plant.render(camera=self.camera)
+
+    def warnings(self) -> dict[str, int]:
+        return self.plant.warnings()
+
+    def close(self) -> None:
+        self.plant.close()
