@@ -1,0 +1,40 @@
+"""Run exported policies without PyTorch: onnxruntime and numpy only.
+
+    from robotkit.runtime import OnnxPolicy
+
+    policy = OnnxPolicy("pendulum.onnx", robot="pendulum")
+    policy.reset()                      # at every episode start
+    action = policy.act(observation)    # float32 (action_dim,), or an int if discrete
+
+This package never imports torch (a test runs it where importing torch fails).
+"""
+
+from __future__ import annotations
+
+from robotkit.runtime.policy import (
+    FORMAT_KEY,
+    FORMAT_VERSION,
+    REQUIRED_KEYS,
+    ObservationError,
+    OnnxPolicy,
+    PolicyFileError,
+    PolicyInfo,
+    RobotMismatchError,
+    open_session,
+    read_info,
+    session_options,
+)
+
+__all__ = [
+    "FORMAT_KEY",
+    "FORMAT_VERSION",
+    "REQUIRED_KEYS",
+    "ObservationError",
+    "OnnxPolicy",
+    "PolicyFileError",
+    "PolicyInfo",
+    "RobotMismatchError",
+    "open_session",
+    "read_info",
+    "session_options",
+]

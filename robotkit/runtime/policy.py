@@ -1,0 +1,323 @@
+"""Run an exported robotkit policy with onnxruntime and numpy: no PyTorch anywhere.
+
+An exported policy (``robotkit export``) is one ONNX graph, one step per call::
+
+    observation [B, obs_dim] float32, <state inputs>  ->  action, <next state outputs>
+
+with the recurrent state as explicit inputs and outputs named after the policy's
+``state_names`` (``hidden`` ``[layers, B, width]``; ``previous_action`` ``[B, action_dim]``
+for RA-; ``observation_stack`` for stack-) and ``next_<name>`` on the way out. Continuous
+policies output ``action`` float32 ``[B, action_dim]`` in the robot's action units; discrete
+ones output ``action`` int64 ``[B]`` (the argmax, inside the graph) and ``q_values``. The
+model's metadata properties say which robot and algorithm it is (:data:`REQUIRED_KEYS`).
+
+:class:`OnnxPolicy` keeps the state between calls and hands it back to the graph on the
+next step. Speed matters (a robot's host runs it at control rate): the session runs on
+one thread, inputs and outputs live in preallocated arrays bound once (two bindings whose
+state buffers swap roles every step, so nothing is copied or allocated per step).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+
+FORMAT_KEY = "robotkit_format"
+"""Metadata key that marks a graph as a robotkit policy; its value is the format version."""
+FORMAT_VERSION = "1"
+"""Version of the exported-policy layout (inputs, outputs, metadata) this runtime reads."""
+REQUIRED_KEYS = (
+    FORMAT_KEY,
+    "robot",
+    "algo",
+    "action_kind",
+    "observation_dim",
+    "action_dim",
+    "state_names",
+)
+"""Metadata every robotkit policy carries (besides layout, normalisation, hashes, versions)."""
+
+
+class PolicyFileError(ValueError):
+    """The file is not an ONNX model, or not a policy robotkit exported."""
+
+
+class RobotMismatchError(ValueError):
+    """The policy was exported for another robot than the one it is asked to drive."""
+
+
+class ObservationError(ValueError):
+    """An observation of the wrong shape, dtype or with non-finite values."""
+
+
+@dataclass(frozen=True)
+class PolicyInfo:
+    """What an exported policy's metadata says about it."""
+
+    robot: str
+    """Robot the policy was trained for (``pendulum``)."""
+    algo: str
+    """Training algorithm (``r-td3``)."""
+    discrete: bool
+    """True when the action is an index into the robot's discrete action table."""
+    observation_dim: int
+    """Length of one observation."""
+    action_dim: int
+    """Length of one continuous action, or the number of discrete actions."""
+    state_names: tuple[str, ...]
+    """Recurrent state carried between steps, in the graph's input order."""
+    observation_layout: tuple[str, ...]
+    """Name of each observation entry (empty if the file does not say)."""
+    quantization: str
+    """``none`` or ``int8``."""
+    metadata: Mapping[str, str] = field(repr=False)
+    """Every metadata property, as stored (normalisation, encoder hash, versions, run)."""
+
+    @classmethod
+    def from_metadata(cls, metadata: Mapping[str, str], source: str) -> PolicyInfo:
+        if FORMAT_KEY not in metadata:
+            raise PolicyFileError(
+                f"{source} is an ONNX model but not a robotkit policy (its metadata has no "
+                f"{FORMAT_KEY!r}); export one with `robotkit export RUN_DIR -o policy.onnx`"
+            )
+        if metadata[FORMAT_KEY] != FORMAT_VERSION:
+            raise PolicyFileError(
+                f"{source} is a robotkit policy of format {metadata[FORMAT_KEY]}, this runtime "
+                f"reads format {FORMAT_VERSION}; re-export it with this robotkit"
+            )
+        missing = [key for key in REQUIRED_KEYS if key not in metadata]
+        if missing:
+            raise PolicyFileError(f"{source}: robotkit metadata lacks {', '.join(missing)}")
+        try:
+            layout = tuple(json.loads(metadata.get("observation_layout", "[]")))
+            return cls(
+                robot=metadata["robot"],
+                algo=metadata["algo"],
+                discrete=metadata["action_kind"] == "discrete",
+                observation_dim=int(metadata["observation_dim"]),
+                action_dim=int(metadata["action_dim"]),
+                state_names=tuple(json.loads(metadata["state_names"])),
+                observation_layout=layout,
+                quantization=metadata.get("quantization", "none"),
+                metadata=dict(metadata),
+            )
+        except (ValueError, TypeError) as error:
+            raise PolicyFileError(f"{source}: unreadable robotkit metadata ({error})") from error
+
+    @property
+    def normalisation(self) -> dict[str, Any]:
+        """Observation normalisation the graph applies (``{"mean": [...], "std": [...]}``)."""
+        text = self.metadata.get("normalisation", "{}")
+        value: dict[str, Any] = json.loads(text)
+        return value
+
+
+def session_options(threads: int = 1) -> ort.SessionOptions:
+    """onnxruntime options for one small policy at control rate: one thread, sequential,
+    every graph optimisation. More threads only add synchronisation to a 40 µs graph."""
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.log_severity_level = 3  # errors only: the policy's own errors are raised
+    return options
+
+
+def open_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
+    """An onnxruntime session on ``path``; :class:`PolicyFileError` if it is not ONNX."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no policy file at {path}")
+    try:
+        return ort.InferenceSession(
+            str(path), session_options(threads), providers=["CPUExecutionProvider"]
+        )
+    except Exception as error:  # onnxruntime raises its own, unexported exception types
+        first_line = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
+        raise PolicyFileError(
+            f"{path} is not an ONNX model onnxruntime can load ({first_line})"
+        ) from error
+
+
+def read_info(path: str | Path) -> PolicyInfo:
+    """The metadata of the policy in ``path`` (loads the graph to read it)."""
+    session = open_session(path)
+    return PolicyInfo.from_metadata(session.get_modelmeta().custom_metadata_map, str(path))
+
+
+_NUMPY_DTYPES = {"tensor(float)": np.float32, "tensor(int64)": np.int64}
+
+
+def _concrete(shape: list[Any]) -> tuple[int, ...]:
+    # the batch axis is symbolic in the file; one robot steps one observation at a time
+    return tuple(dim if isinstance(dim, int) else 1 for dim in shape)
+
+
+class OnnxPolicy:
+    """An exported robotkit policy that acts one observation at a time.
+
+    ``OnnxPolicy(path, robot="pendulum")`` loads ``path`` and checks that it is a robotkit
+    policy for that robot (:class:`RobotMismatchError` otherwise). :meth:`act` takes one
+    observation of shape ``(observation_dim,)`` (float32, float64 is converted) and returns
+    the action: a float32 array of shape ``(action_dim,)``, or an ``int`` for a discrete
+    policy. The recurrent state is kept between calls; :meth:`reset` zeroes it for a new
+    episode (a fresh policy starts reset).
+    """
+
+    def __init__(self, path: str | Path, robot: str | None = None, threads: int = 1) -> None:
+        self.path = Path(path)
+        self.session = open_session(self.path, threads)
+        meta = self.session.get_modelmeta().custom_metadata_map
+        self.info = PolicyInfo.from_metadata(meta, str(self.path))
+        if robot is not None and robot != self.info.robot:
+            raise RobotMismatchError(
+                f"{self.path.name} is a {self.info.robot} policy ({self.info.algo}); "
+                f"it cannot drive the {robot}"
+            )
+        self._bind()
+
+    # -- set-up --------------------------------------------------------------------------
+
+    def _bind(self) -> None:
+        inputs = {value.name: value for value in self.session.get_inputs()}
+        outputs = {value.name: value for value in self.session.get_outputs()}
+        names = self.info.state_names
+        expected_inputs = ["observation", *names]
+        expected_outputs = ["action", *(f"next_{name}" for name in names)]
+        if self.info.discrete:
+            expected_outputs.append("q_values")
+        if sorted(inputs) != sorted(expected_inputs) or not set(expected_outputs) <= set(outputs):
+            raise PolicyFileError(
+                f"{self.path}: graph inputs {sorted(inputs)} / outputs {sorted(outputs)} do not "
+                f"match its metadata (expected {expected_inputs} -> {expected_outputs})"
+            )
+        observation_shape = _concrete(inputs["observation"].shape)
+        if observation_shape != (1, self.info.observation_dim):
+            raise PolicyFileError(
+                f"{self.path}: observation input has shape {inputs['observation'].shape}, "
+                f"metadata says {self.info.observation_dim} entries"
+            )
+        self._observation = np.zeros(observation_shape, np.float32)
+        action_out = outputs["action"]
+        self._action = np.zeros(_concrete(action_out.shape), _NUMPY_DTYPES[action_out.type])
+        self._q_values = (
+            np.zeros(_concrete(outputs["q_values"].shape), np.float32)
+            if self.info.discrete
+            else None
+        )
+        # Two buffers per state tensor: step k reads from one and writes the other.
+        self._state = [
+            tuple(np.zeros(_concrete(inputs[name].shape), np.float32) for _ in range(2))
+            for name in names
+        ]
+        self._bindings = [self._make_binding(side) for side in (0, 1)]
+        self._side = 0
+        self._run_options = ort.RunOptions()
+        # The public run_with_iobinding re-checks graph-capture settings on every call (a
+        # few µs of Python); the wrapped C++ session is called directly when it exists.
+        inner = getattr(self.session, "_sess", None)
+        self._fast = [
+            (inner, getattr(binding, "_iobinding", None)) if inner is not None else None
+            for binding in self._bindings
+        ]
+        if any(fast is None or fast[1] is None for fast in self._fast):
+            self._fast = [None, None]
+
+    def _make_binding(self, side: int) -> ort.IOBinding:
+        binding = self.session.io_binding()
+
+        def bind_input(name: str, array: np.ndarray) -> None:
+            binding.bind_input(name, "cpu", 0, array.dtype, array.shape, array.ctypes.data)
+
+        def bind_output(name: str, array: np.ndarray) -> None:
+            binding.bind_output(name, "cpu", 0, array.dtype, array.shape, array.ctypes.data)
+
+        bind_input("observation", self._observation)
+        bind_output("action", self._action)
+        if self._q_values is not None:
+            bind_output("q_values", self._q_values)
+        for name, buffers in zip(self.info.state_names, self._state, strict=True):
+            bind_input(name, buffers[side])
+            bind_output(f"next_{name}", buffers[1 - side])
+        return binding
+
+    # -- acting --------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Zero the recurrent state: call it when a new episode starts."""
+        for buffers in self._state:
+            buffers[self._side].fill(0.0)
+
+    def act(self, observation: np.ndarray) -> Any:
+        """The action for ``observation``; advances the recurrent state by one step."""
+        if (
+            type(observation) is not np.ndarray
+            or observation.shape != self._observation.shape[1:]
+            or observation.dtype.kind != "f"
+        ):
+            self._check(observation)
+        self._observation[0] = observation
+        if not np.isfinite(self._observation).all():
+            raise ObservationError(f"observation must be finite, got {observation}")
+        self._run()
+        if self._q_values is not None:
+            return int(self._action[0])
+        return self._action[0].copy()
+
+    def _run(self) -> None:
+        fast = self._fast[self._side]
+        if fast is not None:
+            fast[0].run_with_iobinding(fast[1], self._run_options)
+        else:
+            self.session.run_with_iobinding(self._bindings[self._side], self._run_options)
+        self._side = 1 - self._side
+
+    def _check(self, observation: Any) -> None:
+        """The slow path of :meth:`act`'s check: a clear error, or return for a fine array
+        (a subclass such as a masked array)."""
+        expected = self._observation.shape[1:]
+        if not isinstance(observation, np.ndarray):
+            raise ObservationError(
+                f"observation must be a numpy array of shape {expected}, got "
+                f"{type(observation).__name__}"
+            )
+        if observation.shape != expected:
+            layout = ", ".join(self.info.observation_layout)
+            raise ObservationError(
+                f"observation must have shape {expected} ({self.info.robot}: {layout}), "
+                f"got shape {observation.shape}"
+            )
+        if observation.dtype.kind != "f":
+            raise ObservationError(
+                f"observation must be a float array (float32), got dtype {observation.dtype}"
+            )
+
+    # -- inspection ----------------------------------------------------------------------
+
+    @property
+    def metadata(self) -> Mapping[str, str]:
+        """Every metadata property of the file (robot, algo, layout, normalisation, ...)."""
+        return self.info.metadata
+
+    @property
+    def state(self) -> dict[str, np.ndarray]:
+        """A copy of the recurrent state the next :meth:`act` starts from."""
+        return {
+            name: buffers[self._side][...].copy()
+            for name, buffers in zip(self.info.state_names, self._state, strict=True)
+        }
+
+    @property
+    def q_values(self) -> np.ndarray | None:
+        """The last step's Q-values (discrete policies), else None."""
+        return None if self._q_values is None else self._q_values[0].copy()
+
+    def __repr__(self) -> str:
+        return f"OnnxPolicy({str(self.path)!r}, robot={self.info.robot!r}, algo={self.info.algo!r})"
