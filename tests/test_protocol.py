@@ -253,15 +253,16 @@ def test_random_serial_stream_never_crashes() -> None:
     from robotkit.devices.transports.serial import SerialFramer
 
     codec = Codec(RobotKind.PENDULUM)
-    framer = SerialFramer(codec)
+    framer = SerialFramer()
     rng = np.random.default_rng(1)
     good = framer.frame(_good())
     received = 0
     for _ in range(300):
         garbage = rng.integers(0, 256, rng.integers(0, 400)).astype(np.uint8).tobytes()
-        received += len(framer.feed(garbage + b"\x00" + good))
+        for packet in framer.feed(garbage + b"\x00" + good):
+            received += codec.decode(packet) is not None
     assert received == 300
-    assert framer.rejected_total > 0
+    assert framer.rejected_total + codec.rejected_total > 0
 
 
 def test_protocol_imports_without_torch_or_paho() -> None:

@@ -1,0 +1,387 @@
+"""A board (or a served twin) over MQTT or serial, behind the Device interface.
+
+:class:`RemoteDevice` keeps a fixed control period: each action goes out on its slot (sleep,
+then busy-wait the last millisecond), and :meth:`RemoteDevice.step` returns the first
+observation that acknowledges it (``ack_seq`` ≥ the action's ``seq``), so the agent computes
+in what is left of the period. ``Reading.timing`` (and so the env's ``info``) carries
+``latency_ms``, ``missed_deadline``, ``dropped_frames`` and their running totals.
+A silent device or a lost link: a best-effort ``SAFE_STOP``, then :class:`DeviceTimeout`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+from urllib.parse import parse_qs, urlparse
+
+import numpy as np
+
+from robotkit.devices.base import Action, DeviceError, DeviceTimeout, Reading
+from robotkit.devices.transports import Transport
+from robotkit.mcu.core import SafetyFlag
+from robotkit.protocol import (
+    NO_ACK,
+    ROBOT_KIND_OF,
+    Ack,
+    AckStatus,
+    ActionDiscrete,
+    Body,
+    CalibrationData,
+    Codec,
+    Configure,
+    Empty,
+    Error,
+    MessageId,
+    Observation,
+    Packet,
+    StartEpisode,
+    Stream,
+)
+from robotkit.protocol import Action as ActionBody
+from robotkit.robots.base import RobotSpec
+
+_HALF = 1 << 31
+_SPIN_S = 0.001
+"""The last stretch before an action's slot is busy-waited (sleep overshoots by ~0.1 ms+)."""
+
+
+def seq_reached(ack: int, seq: int) -> bool:
+    """``ack`` is at or past ``seq`` in u32 sequence arithmetic (``NO_ACK`` never is)."""
+    return ack != NO_ACK and ((ack - seq) & 0xFFFF_FFFF) < _HALF
+
+
+def sleep_until(deadline: float) -> None:
+    """Sleep, then busy-wait, until ``time.perf_counter()`` reaches ``deadline``."""
+    remaining = deadline - time.perf_counter()
+    if remaining > _SPIN_S:
+        time.sleep(remaining - _SPIN_S)
+    while time.perf_counter() < deadline:
+        pass
+
+
+@dataclass(frozen=True)
+class RemoteOptions:
+    """How the host drives a remote device (URL query parameters or keyword options)."""
+
+    control_period_s: float | None = None
+    """Fixed time between two actions; None: the robot spec's period; 0: no pacing
+    (lockstep tests, as fast as the device answers)."""
+    timeout_s: float | None = None
+    """Longest wait for an acknowledging observation; None: 0.5 s + 5 control periods."""
+    command_timeout_s: float = 2.0
+    """Longest wait for a command's ACK (the servo stop of START_EPISODE comes on top)."""
+    servo_stop_ms: int = 2000
+    """Servo stop before each episode (the 2 s pause)."""
+    stream_period_s: float | None = None
+    """Ask the device to stream this often (CONFIGURE); None: leave the device's setting."""
+    filter_alpha: float | None = None
+    """Ask the device for this action filter coefficient; None: leave it."""
+    deadline_slack_s: float | None = None
+    """An action that leaves later than its slot by more than this is a missed deadline;
+    None: 1 ms or 5 % of the period, whichever is more."""
+
+    _QUERY = {  # noqa: RUF012 - URL parameter -> field
+        "period": "control_period_s",
+        "timeout": "timeout_s",
+        "command_timeout": "command_timeout_s",
+        "servo_stop_ms": "servo_stop_ms",
+        "stream_period": "stream_period_s",
+        "alpha": "filter_alpha",
+        "slack": "deadline_slack_s",
+    }
+
+    @classmethod
+    def build(cls, query: dict[str, str], options: dict[str, Any]) -> RemoteOptions:
+        values: dict[str, Any] = {}
+        for key, text in query.items():
+            if key not in cls._QUERY:
+                raise ValueError(f"unknown device URL parameter {key!r}: use {sorted(cls._QUERY)}")
+            try:
+                values[cls._QUERY[key]] = float(text)
+            except ValueError:
+                raise ValueError(f"device URL parameter {key}={text!r} is not a number") from None
+        values.update(options)
+        if "servo_stop_ms" in values:
+            values["servo_stop_ms"] = int(values["servo_stop_ms"])
+        try:
+            return cls(**values)
+        except TypeError as error:
+            raise ValueError(f"unknown device option: {error}") from None
+
+
+class RemoteDevice:
+    """The Device protocol over a transport to a board that speaks ``robotkit.protocol``."""
+
+    def __init__(
+        self,
+        spec: RobotSpec,
+        transport: Transport,
+        discrete: bool = False,
+        options: RemoteOptions | None = None,
+    ) -> None:
+        self.spec = spec
+        self.discrete = discrete
+        self.transport = transport
+        self.options = options or RemoteOptions()
+        self.codec = Codec(ROBOT_KIND_OF[spec.name])
+        period = self.options.control_period_s
+        self.control_period_s = spec.control_period_s if period is None else float(period)
+        self.timeout_s = self.options.timeout_s or 0.5 + 5 * self.control_period_s
+        slack = self.options.deadline_slack_s
+        self.deadline_slack_s = max(0.001, 0.05 * self.control_period_s) if slack is None else slack
+        self._action_seq = 0
+        self._command_seq = 0
+        self._last_obs_seq: int | None = None
+        self._slot: float | None = None
+        self._last_send: float | None = None
+        self._streaming = False
+        self._closed = False
+        self.missed_deadlines = 0
+        self.dropped_frames = 0
+        self.steps = 0
+        try:
+            self.ping()
+            if self.options.stream_period_s is not None or self.options.filter_alpha is not None:
+                self.configure(self.options.filter_alpha, self.options.stream_period_s)
+        except BaseException:
+            self.transport.close()
+            raise
+
+    # -- commands --------------------------------------------------------------------------
+    def _next_command_seq(self) -> int:
+        self._command_seq = (self._command_seq + 1) & 0xFFFF_FFFF or 1
+        return self._command_seq
+
+    def _receive(self, deadline: float, waiting_for: str) -> Packet | None:
+        """The next decodable packet before ``deadline``; raises when the link is lost."""
+        while True:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                return None
+            data = self.transport.receive(remaining)
+            if data is None:
+                error = self.transport.link_error()
+                if error is not None:
+                    self._fail(f"{error} (while waiting for {waiting_for})")
+                continue
+            packet = self.codec.decode(data)
+            if packet is None:
+                continue
+            if isinstance(packet.body, Error):
+                body = packet.body
+                raise DeviceError(
+                    f"{self.transport.description} reported {body.code.name} for "
+                    f"message 0x{body.offending_message_id:02X} seq {body.offending_seq}: "
+                    f"{body.text}"
+                )
+            return packet
+
+    def command(self, body: Body, extra_timeout_s: float = 0.0) -> tuple[Ack, list[Packet]]:
+        """Send a command; return its ACK and the events that came before it."""
+        seq = self._next_command_seq()
+        self.transport.send(self.codec.encode(body, seq=seq, device_time_us=_now_us()))
+        deadline = time.perf_counter() + self.options.command_timeout_s + extra_timeout_s
+        events: list[Packet] = []
+        name = body.message_id.name
+        while True:
+            packet = self._receive(deadline, f"the ACK of {name}")
+            if packet is None:
+                status = getattr(self.transport, "device_status", None)
+                hint = f" (its status topic says {status!r})" if status else ""
+                self._fail(
+                    f"{self.transport.description}: no answer to {name} within "
+                    f"{self.options.command_timeout_s + extra_timeout_s:g} s{hint}; is the device "
+                    "powered and connected, and are the robot id and robot right?"
+                )
+            body_in = packet.body
+            if isinstance(body_in, Ack) and body_in.acked_seq == seq:
+                return body_in, events
+            if packet.header.message_id is not MessageId.OBSERVATION:
+                events.append(packet)
+
+    def ping(self) -> float:
+        """Round trip of a PING in seconds."""
+        start = time.perf_counter()
+        self.command(Empty(MessageId.PING))
+        return time.perf_counter() - start
+
+    def configure(self, filter_alpha: float | None, stream_period_s: float | None) -> None:
+        body = Configure(filter_alpha or 0.0, round((stream_period_s or 0.0) * 1e6))
+        ack, _ = self.command(body)
+        if ack.status is not AckStatus.OK:
+            raise DeviceError(
+                f"device refused filter alpha {filter_alpha} / stream period {stream_period_s} s "
+                f"({ack.status.name})"
+            )
+
+    def set_streaming(self, enabled: bool) -> None:
+        self.command(Stream(enabled))
+        self._streaming = enabled
+
+    def read_calibration(self) -> bytes:
+        _, events = self.command(Empty(MessageId.READ_CALIBRATION))
+        for packet in events:
+            if isinstance(packet.body, CalibrationData):
+                return packet.body.record
+        raise DeviceError("device acknowledged READ_CALIBRATION without sending the record")
+
+    def write_calibration(self, record: bytes) -> None:
+        ack, _ = self.command(CalibrationData(MessageId.WRITE_CALIBRATION, record))
+        if ack.status is not AckStatus.OK:
+            raise DeviceError(f"device refused the calibration record ({ack.status.name})")
+
+    def safe_stop(self) -> None:
+        """Best effort: the device may be gone, so nothing waits for an answer."""
+        try:
+            seq = self._next_command_seq()
+            self.transport.send(
+                self.codec.encode(Empty(MessageId.SAFE_STOP), seq=seq, device_time_us=_now_us())
+            )
+        except Exception:
+            pass
+        self._streaming = False
+
+    def _fail(self, message: str) -> None:
+        self.safe_stop()
+        raise DeviceTimeout(message)
+
+    # -- device interface ------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Reading:
+        if not self._streaming:
+            self.set_streaming(True)
+        extra = self.options.servo_stop_ms / 1000.0
+        ack, _ = self.command(StartEpisode(self.options.servo_stop_ms, seed), extra)
+        if ack.status is not AckStatus.OK:
+            raise DeviceError(f"device refused START_EPISODE ({ack.status.name})")
+        deadline = time.perf_counter() + self.timeout_s
+        while True:
+            packet = self._receive(deadline, "the episode's first observation")
+            if packet is None:
+                self._fail(
+                    f"{self.transport.description}: no observation within {self.timeout_s:.2f} s "
+                    "of the episode's start"
+                )
+            if isinstance(packet.body, Observation) and seq_reached(
+                packet.header.seq, ack.next_obs_seq
+            ):
+                break
+        self._last_obs_seq = packet.header.seq
+        self._slot = None
+        self._last_send = None
+        self.missed_deadlines = 0
+        self.dropped_frames = 0
+        self.steps = 0
+        return self._reading(packet, {})
+
+    def step(self, action: Action) -> Reading:
+        if self._last_obs_seq is None:
+            raise DeviceError("call reset() before step()")
+        period = self.control_period_s
+        missed = False
+        if period > 0 and self._slot is not None:
+            if time.perf_counter() > self._slot + self.deadline_slack_s:
+                missed = True
+            else:
+                sleep_until(self._slot)
+        body: Body
+        if self.discrete:
+            body = ActionDiscrete(int(action))  # type: ignore[arg-type]
+        else:
+            body = ActionBody(np.asarray(action, dtype=np.float32).reshape(self.spec.action_dim))
+        self._action_seq = (self._action_seq + 1) & 0xFFFF_FFFF or 1
+        seq = self._action_seq
+        sent = time.perf_counter()
+        self.transport.send(self.codec.encode(body, seq=seq, device_time_us=_now_us()))
+        # Missed slots are not made up: the next slot is one period after this action.
+        self._slot = (sent if missed or self._slot is None else self._slot) + period
+        interval = sent - self._last_send if self._last_send is not None else 0.0
+        self._last_send = sent
+        deadline = sent + self.timeout_s
+        dropped = 0
+        while True:
+            packet = self._receive(deadline, f"the observation acknowledging action {seq}")
+            if packet is None:
+                self._fail(
+                    f"{self.transport.description}: no observation acknowledged action {seq} "
+                    f"within {self.timeout_s:.2f} s; the device went silent (safe stop sent)"
+                )
+            if not isinstance(packet.body, Observation):
+                continue
+            previous = self._last_obs_seq
+            if previous is not None and seq_reached(packet.header.seq, previous + 1):
+                dropped += (packet.header.seq - previous - 1) & 0xFFFF_FFFF
+            self._last_obs_seq = packet.header.seq
+            if seq_reached(packet.header.ack_seq, seq):
+                break
+        latency = time.perf_counter() - sent
+        self.steps += 1
+        self.missed_deadlines += missed
+        self.dropped_frames += dropped
+        timing = {
+            "latency_ms": latency * 1e3,
+            "period_ms": interval * 1e3,
+            "missed_deadline": float(missed),
+            "dropped_frames": float(dropped),
+            "missed_deadlines_total": float(self.missed_deadlines),
+            "dropped_frames_total": float(self.dropped_frames),
+        }
+        return self._reading(packet, timing)
+
+    def _reading(self, packet: Packet, timing: dict[str, float]) -> Reading:
+        header = packet.header
+        assert isinstance(packet.body, Observation)
+        return Reading(
+            observation=packet.body.values,
+            device_time_us=header.device_time_us,
+            seq=header.seq,
+            ack_seq=-1 if header.ack_seq == NO_ACK else header.ack_seq,
+            safety=SafetyFlag(header.safety & 0x7F),
+            timing=timing,
+        )
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self.transport.link_error() is None:
+            self.safe_stop()
+        self.transport.close()
+
+    def __enter__(self) -> RemoteDevice:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _now_us() -> int:
+    return time.monotonic_ns() // 1000
+
+
+# -- factories (robotkit.devices.make_device dispatches here) --------------------------------
+def make_mqtt_device(spec: RobotSpec, url: str, discrete: bool, **options: Any) -> RemoteDevice:
+    """``mqtt[s]://[user:password@]host[:port]/robot-id[?period=0.06&timeout=1]``."""
+    from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
+
+    address = MqttAddress.parse(url)
+    settings = RemoteOptions.build(dict(address.query), options)
+    transport = MqttTransport(address, role="host")
+    return RemoteDevice(spec, transport, discrete, settings)
+
+
+def make_serial_device(spec: RobotSpec, url: str, discrete: bool, **options: Any) -> RemoteDevice:
+    """``serial:///dev/ttyACM0[?baud=921600&period=0.06]``."""
+    from robotkit.devices.transports.serial import BAUD_RATE, SerialTransport
+
+    parts = urlparse(url)
+    if not parts.path:
+        raise ValueError(f"bad serial device URL {url!r}: use serial:///dev/ttyACM0")
+    query = {key: values[-1] for key, values in parse_qs(parts.query).items()}
+    baud = int(query.pop("baud", BAUD_RATE))
+    settings = RemoteOptions.build(query, options)
+    try:
+        transport = SerialTransport.open(parts.path, baud)
+    except OSError as error:
+        raise DeviceError(str(error)) from None
+    return RemoteDevice(spec, transport, discrete, settings)

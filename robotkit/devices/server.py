@@ -1,0 +1,419 @@
+"""The twin served as a device: it answers the wire protocol as a board's firmware does.
+
+``robotkit sim-device`` runs a :class:`DeviceServer` on an MQTT or serial transport, so the
+whole hardware path (codec, broker or line, timeouts, the host's fixed control period)
+runs with no hardware. Two modes:
+
+- **real time** (a board's behaviour): physics is paced to wall time, an action is applied
+  the moment it arrives, and an observation is published every stream period on the
+  device's own clock;
+- **lockstep** (fast tests): each action advances the twin one control period and produces
+  exactly one observation; nothing streams on its own.
+
+The 2 s servo stop of START_EPISODE is simulated at once in both modes (the twin's reset).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from robotkit.calibration import CalibrationError, CalibrationRecord
+from robotkit.devices.base import Device, Reading
+from robotkit.devices.transports import Transport
+from robotkit.mcu.core import SafetyFlag
+from robotkit.protocol import (
+    NO_ACK,
+    ROBOT_KIND_OF,
+    Ack,
+    AckStatus,
+    Action,
+    ActionDiscrete,
+    Body,
+    CalibrationData,
+    Codec,
+    Configure,
+    Empty,
+    Error,
+    ErrorCode,
+    MessageId,
+    Observation,
+    Packet,
+    SafetyTrip,
+    StartEpisode,
+    Stream,
+)
+
+TRIP_BITS = int(SafetyFlag(0x7F) & ~SafetyFlag.SERVO_STOP)
+DEFAULT_STREAM_PERIOD_S = 0.025
+"""The authors' board streams every 25 ms."""
+MIN_STREAM_PERIOD_US = 2000
+MAX_STREAM_PERIOD_US = 1_000_000
+
+
+class RealtimeTwin(Protocol):
+    """What real-time serving needs from a twin: apply on arrival, advance, sample."""
+
+    def reset(self, seed: int | None) -> Reading: ...
+
+    def apply(self, action: np.ndarray | int) -> None: ...
+
+    def advance(self, seconds: float) -> None: ...
+
+    def sample(self) -> Reading: ...
+
+
+class _PendulumRealtime:
+    """Real-time driver for :class:`PendulumTwin`, built from its plant and MCU.
+
+    Uses the twin's internals (plant, MCU, servo setter, stream tick); a public
+    apply/advance/sample API on the twins would replace this adapter.
+    """
+
+    def __init__(self, twin: Any) -> None:
+        self.twin = twin
+        self._timestep = twin.plant.timestep_s
+        self._owed = 0.0
+
+    def reset(self, seed: int | None) -> Reading:
+        self._owed = 0.0
+        reading: Reading = self.twin.reset(seed=seed)
+        return reading
+
+    def apply(self, action: np.ndarray | int) -> None:
+        twin = self.twin
+        if isinstance(action, int):
+            command = twin.mcu.on_discrete_action(action, twin.now_us())
+        else:
+            command = twin.mcu.on_action(float(np.asarray(action).reshape(-1)[0]), twin.now_us())
+        twin._set_servo(command)
+
+    def advance(self, seconds: float) -> None:
+        self._owed += seconds
+        steps = math.floor(self._owed / self._timestep)
+        if steps > 0:
+            self.twin.plant.step(steps)
+            self._owed -= steps * self._timestep
+
+    def sample(self) -> Reading:
+        reading: Reading = self.twin._tick()
+        return reading
+
+
+class _StepwiseRealtime:
+    """Any twin in real time: one lockstep ``step`` per control period with the latest
+    action (its stream period is the control period)."""
+
+    def __init__(self, twin: Device) -> None:
+        self.twin = twin
+        self.period = twin.spec.control_period_s
+        self._owed = 0.0
+        self._action: np.ndarray | int = (
+            2 if twin.discrete else np.zeros(twin.spec.action_dim, np.float32)
+        )
+        self._reading: Reading | None = None
+
+    def reset(self, seed: int | None) -> Reading:
+        self._owed = 0.0
+        self._reading = self.twin.reset(seed=seed)
+        return self._reading
+
+    def apply(self, action: np.ndarray | int) -> None:
+        self._action = action
+
+    def advance(self, seconds: float) -> None:
+        self._owed += seconds
+        while self._owed >= self.period:
+            self._owed -= self.period
+            self._reading = self.twin.step(self._action)
+
+    def sample(self) -> Reading:
+        assert self._reading is not None
+        return self._reading
+
+
+def realtime_driver(twin: Device) -> RealtimeTwin:
+    if type(twin).__name__ == "PendulumTwin":
+        return _PendulumRealtime(twin)
+    return _StepwiseRealtime(twin)
+
+
+@dataclass
+class ServerStats:
+    """What a server did (printed by ``sim-device`` on exit; read by tests)."""
+
+    actions: int = 0
+    observations: int = 0
+    episodes: int = 0
+    commands: int = 0
+    errors_sent: int = 0
+    overruns: int = 0
+    """Stream ticks the server was too late for (real time)."""
+    rejected: Counter[str] = field(default_factory=Counter)
+
+    def summary(self) -> str:
+        rejected = {k: v for k, v in self.rejected.items() if v}
+        return (
+            f"{self.episodes} episodes, {self.actions} actions, {self.observations} "
+            f"observations, {self.commands} commands, {self.errors_sent} errors sent, "
+            f"{self.overruns} stream overruns, rejected {sum(rejected.values())} {rejected}"
+        )
+
+
+class DeviceServer:
+    """Serve ``twin`` on ``transport`` with the firmware's protocol semantics."""
+
+    def __init__(
+        self,
+        twin: Device,
+        transport: Transport,
+        lockstep: bool = False,
+        stream_period_s: float = DEFAULT_STREAM_PERIOD_S,
+        encoder_mount_offset_counts: float = 0.0,
+    ) -> None:
+        """``encoder_mount_offset_counts`` (pendulum): simulate an encoder mounted that many
+        counts off, which the calibration's ``encoder_offset_counts`` corrects."""
+        self.twin = twin
+        self.spec = twin.spec
+        self.transport = transport
+        self.lockstep = lockstep
+        self.codec = Codec(ROBOT_KIND_OF[self.spec.name])
+        self.stream_period_s = stream_period_s
+        self.encoder_mount_offset_counts = encoder_mount_offset_counts
+        self.calibration = CalibrationRecord.default(self.spec.name)
+        self.stats = ServerStats(rejected=self.codec.rejected)
+        self._driver = None if lockstep else realtime_driver(twin)
+        self._obs_seq = 0
+        self._event_seq = 0
+        self._ack_seq = NO_ACK
+        self._streaming = False
+        self._episode = False
+        self._last_safety = 0
+        self._stop = threading.Event()
+        self._anchor = time.perf_counter()
+
+    # -- output --------------------------------------------------------------------------
+    def _send_event(self, body: Body, safety: int = 0) -> None:
+        self._event_seq = (self._event_seq + 1) & 0xFFFF_FFFF or 1
+        self.transport.send(
+            self.codec.encode(body, self._event_seq, self._ack_seq, self._time_us(), safety)
+        )
+
+    def _time_us(self) -> int:
+        return round((time.perf_counter() - self._anchor) * 1e6)
+
+    def _error(self, code: ErrorCode, packet: Packet | None, text: str) -> None:
+        self.stats.errors_sent += 1
+        message_id = packet.header.message_id if packet else 0
+        seq = packet.header.seq if packet else 0
+        self._send_event(Error(code, message_id, seq, text))
+
+    def _observed(self, reading: Reading) -> np.ndarray:
+        values = np.asarray(reading.observation, dtype=np.float32)
+        if self.spec.name != "pendulum":
+            return values
+        offset = self.encoder_mount_offset_counts - self.calibration.values["encoder_offset_counts"]
+        if offset == 0.0:
+            return values
+        shift = offset / 1024.0 * 2.0 * math.pi
+        cos, sin = float(values[0]), float(values[1])
+        values = values.copy()
+        values[0] = cos * math.cos(shift) - sin * math.sin(shift)
+        values[1] = sin * math.cos(shift) + cos * math.sin(shift)
+        return values
+
+    def _publish(self, reading: Reading) -> None:
+        self._obs_seq = (self._obs_seq + 1) & 0xFFFF_FFFF or 1
+        safety = int(reading.safety)
+        raised = safety & TRIP_BITS & ~self._last_safety
+        self._last_safety = safety
+        self.transport.send(
+            self.codec.encode(
+                Observation(self._observed(reading)),
+                self._obs_seq,
+                self._ack_seq,
+                reading.device_time_us,
+                safety,
+            )
+        )
+        self.stats.observations += 1
+        if raised:
+            self._send_event(SafetyTrip(raised), safety)
+
+    # -- input ---------------------------------------------------------------------------
+    def handle(self, data: bytes) -> None:
+        """Act on one received packet (bad ones are counted by the codec and dropped)."""
+        packet = self.codec.decode(data)
+        if packet is None:
+            return
+        body = packet.body
+        if isinstance(body, Action | ActionDiscrete):
+            self._on_action(packet)
+        elif packet.header.message_id in (MessageId.OBSERVATION, *_EVENTS):
+            self._error(ErrorCode.UNKNOWN_MESSAGE, packet, "devices do not take that message")
+        else:
+            self.stats.commands += 1
+            self._on_command(packet)
+
+    def _on_action(self, packet: Packet) -> None:
+        body = packet.body
+        if not self._episode:
+            self._error(ErrorCode.BAD_ACTION, packet, "no episode: send START_EPISODE first")
+            return
+        action: np.ndarray | int
+        if isinstance(body, ActionDiscrete):
+            if not 0 <= body.index < len(self.spec.discrete_actions):
+                self._error(ErrorCode.BAD_ACTION, packet, f"no discrete action {body.index}")
+                return
+            action = int(body.index)
+        else:
+            assert isinstance(body, Action)
+            if not np.all(np.isfinite(body.values)):
+                self._error(ErrorCode.BAD_ACTION, packet, "non-finite action")
+                return
+            action = np.clip(body.values, -1.0, 1.0)
+        if hasattr(self.twin, "discrete"):
+            self.twin.discrete = isinstance(action, int)  # a board takes either form
+        self.stats.actions += 1
+        self._ack_seq = packet.header.seq
+        if self._driver is None:
+            self._publish(self.twin.step(action))
+        else:
+            self._catch_up()
+            self._driver.apply(action)
+
+    def _ack(self, packet: Packet, status: AckStatus = AckStatus.OK) -> None:
+        self._send_event(
+            Ack(packet.header.message_id, status, packet.header.seq, (self._obs_seq + 1) or 1)
+        )
+
+    def _on_command(self, packet: Packet) -> None:
+        body = packet.body
+        if isinstance(body, StartEpisode):
+            self._ack_seq = NO_ACK
+            self._last_safety = 0
+            reading = self._driver.reset(body.seed) if self._driver else self.twin.reset(body.seed)
+            self._episode = True
+            self.stats.episodes += 1
+            self._ack(packet)
+            self._publish(reading)
+            self._restart_clock()
+        elif isinstance(body, Stream):
+            self._streaming = body.enabled
+            self._ack(packet)
+        elif isinstance(body, Configure):
+            self._configure(packet, body)
+        elif isinstance(body, CalibrationData):
+            try:
+                record = CalibrationRecord.from_bytes(body.record, self.spec.name)
+            except CalibrationError as error:
+                self._ack(packet, AckStatus.BAD_CALIBRATION)
+                self._error(ErrorCode.BAD_PACKET, packet, str(error)[:64])
+                return
+            self.calibration = record
+            self._ack(packet)
+        elif isinstance(body, Empty) and body.message_id is MessageId.READ_CALIBRATION:
+            self._send_event(CalibrationData(MessageId.CALIBRATION, self.calibration.to_bytes()))
+            self._ack(packet)
+        elif isinstance(body, Empty) and body.message_id is MessageId.SAFE_STOP:
+            self._streaming = False
+            self._episode = False
+            self._ack(packet)
+        else:  # PING
+            self._ack(packet)
+
+    def _configure(self, packet: Packet, body: Configure) -> None:
+        period = body.stream_period_us
+        alpha = body.filter_alpha
+        if (period and not MIN_STREAM_PERIOD_US <= period <= MAX_STREAM_PERIOD_US) or not (
+            0.0 <= alpha <= 1.0
+        ):
+            self._ack(packet, AckStatus.BAD_VALUE)
+            return
+        if period:
+            self.stream_period_s = period * 1e-6
+        mcu_filter = getattr(getattr(self.twin, "mcu", None), "filter", None)
+        if alpha and mcu_filter is not None:
+            mcu_filter.alpha = alpha
+        self._ack(packet)
+
+    # -- loops ---------------------------------------------------------------------------
+    def _restart_clock(self) -> None:
+        self._wall = time.perf_counter()
+        self._next_tick = self._wall + self.stream_period_s
+
+    def _catch_up(self) -> None:
+        """Advance physics to wall time (real time)."""
+        now = time.perf_counter()
+        assert self._driver is not None
+        self._driver.advance(now - self._wall)
+        self._wall = now
+
+    def stop(self) -> None:
+        """Ask :meth:`serve` to return (from another thread or a signal handler)."""
+        self._stop.set()
+
+    def serve(self, duration_s: float | None = None) -> ServerStats:
+        """Serve until :meth:`stop` (or for ``duration_s``); returns the statistics."""
+        end = None if duration_s is None else time.perf_counter() + duration_s
+        self._restart_clock()
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            if end is not None and now >= end:
+                break
+            wait = 0.05
+            if self._driver is not None and self._episode and self._streaming:
+                wait = min(wait, max(0.0, self._next_tick - now))
+            data = self.transport.receive(wait)
+            if data is not None:
+                self.handle(data)
+            if self._driver is not None and self._episode and self._streaming:
+                self._tick()
+        return self.stats
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        if now < self._next_tick:
+            return
+        assert self._driver is not None
+        self._driver.advance(self._next_tick - self._wall)
+        self._wall = self._next_tick
+        self._publish(self._driver.sample())
+        self._next_tick += self.stream_period_s
+        if now - self._next_tick > self.stream_period_s:  # far behind: skip, do not burst
+            self.stats.overruns += 1
+            skipped = now - self._next_tick
+            self._driver.advance(skipped)
+            self._wall += skipped
+            self._next_tick = now + self.stream_period_s
+
+    def close(self) -> None:
+        self.transport.close()
+        self.twin.close()
+
+
+_EVENTS = (MessageId.ACK, MessageId.SAFETY_TRIP, MessageId.ERROR, MessageId.CALIBRATION)
+
+
+class ServerThread:
+    """A server on a background thread (tests, examples): ``with ServerThread(s): ...``."""
+
+    def __init__(self, server: DeviceServer) -> None:
+        self.server = server
+        self._thread = threading.Thread(target=server.serve, name="robotkit-sim-device")
+        self._thread.daemon = True
+
+    def __enter__(self) -> DeviceServer:
+        self._thread.start()
+        return self.server
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.stop()
+        self._thread.join(timeout=5)
+        self.server.close()

@@ -1,0 +1,206 @@
+"""Envs over a real mosquitto: the twin served as a device, garbage, a killed broker, auth."""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from broker import Mosquitto
+
+import robotkit  # noqa: F401 - registers the envs
+from robotkit.devices import DeviceError, DeviceTimeout, make_device
+from robotkit.devices.server import DeviceServer, ServerThread
+from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
+from robotkit.devices.twin import make_twin
+from robotkit.robots.pendulum import PENDULUM
+
+pytestmark = pytest.mark.broker
+
+FAST = "period=0&timeout=2"
+
+
+def serve(url: str, lockstep: bool = True, **kwargs: object) -> ServerThread:
+    twin = make_twin(PENDULUM, "twin", discrete=False)
+    transport = MqttTransport(MqttAddress.parse(url), role="device")
+    return ServerThread(DeviceServer(twin, transport, lockstep=lockstep, **kwargs))  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def served(mosquitto: Mosquitto) -> Iterator[DeviceServer]:
+    with serve(mosquitto.url()) as server:
+        yield server
+
+
+def test_env_over_mqtt_matches_the_in_process_twin(
+    mosquitto: Mosquitto, served: DeviceServer
+) -> None:
+    remote = gym.make("robotkit/Pendulum-v0", device=mosquitto.url(query=FAST))
+    local = gym.make("robotkit/Pendulum-v0")
+    try:
+        obs_r, info = remote.reset(seed=3)
+        obs_l, _ = local.reset(seed=3)
+        np.testing.assert_array_equal(obs_r, obs_l)
+        rng = np.random.default_rng(0)
+        for _ in range(15):
+            action = rng.uniform(-1, 1, 1).astype(np.float32)
+            obs_r, reward_r, _, _, info = remote.step(action)
+            obs_l, reward_l, _, _, _ = local.step(action)
+            np.testing.assert_array_equal(obs_r, obs_l)
+            assert reward_r == pytest.approx(reward_l)
+        for key in ("latency_ms", "missed_deadline", "dropped_frames", "period_ms"):
+            assert key in info
+        assert info["dropped_frames_total"] == 0
+        assert remote.observation_space == local.observation_space
+    finally:
+        remote.close()
+        local.close()
+    assert served.stats.actions == 15
+    assert served.stats.episodes == 1
+
+
+def test_discrete_env_over_mqtt(mosquitto: Mosquitto, served: DeviceServer) -> None:
+    env = gym.make("robotkit/PendulumDiscrete-v0", device=mosquitto.url(query=FAST))
+    try:
+        env.reset(seed=1)
+        commands = []
+        for _ in range(5):
+            obs, *_ = env.step(4)  # right fast
+            commands.append(float(obs[5]))
+        assert commands == sorted(commands) and commands[-1] > commands[0]
+    finally:
+        env.close()
+
+
+def test_garbage_on_the_topics_is_counted_and_the_device_keeps_serving(
+    mosquitto: Mosquitto, served: DeviceServer
+) -> None:
+    env = gym.make("robotkit/Pendulum-v0", device=mosquitto.url(query=FAST))
+    vandal = MqttTransport(MqttAddress.parse(mosquitto.url()), role="host")
+    try:
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        sent = 0
+        for topic in ("action", "cmd"):
+            for size in (0, 1, 10, 26, 60, 154, 155, 1000):
+                if size:
+                    sent += 1
+                payload = rng.integers(0, 256, size).astype(np.uint8).tobytes()
+                vandal.publish_raw(topic, payload, qos=1)
+        for _ in range(3):
+            _, _, _, _, _info = env.step(np.zeros(1, np.float32))
+        deadline = time.monotonic() + 5
+        while sum(served.stats.rejected.values()) < sent and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert sum(served.stats.rejected.values()) == sent
+        env.step(np.zeros(1, np.float32))  # still serving
+        assert served.stats.actions == 4
+    finally:
+        vandal.close()
+        env.close()
+
+
+def test_killing_the_broker_mid_episode_raises_device_timeout(
+    mosquitto: Mosquitto, served: DeviceServer
+) -> None:
+    env = gym.make("robotkit/Pendulum-v0", device=mosquitto.url(query=FAST))
+    try:
+        env.reset(seed=0)
+        env.step(np.zeros(1, np.float32))
+        mosquitto.kill()
+        started = time.monotonic()
+        with pytest.raises(DeviceTimeout, match=r"broker|acknowledged"):
+            for _ in range(5):
+                env.step(np.zeros(1, np.float32))
+        assert time.monotonic() - started < 3
+    finally:
+        env.close()
+
+
+def test_a_silent_device_gives_a_clear_timeout(mosquitto: Mosquitto) -> None:
+    with pytest.raises(DeviceTimeout, match="no answer to PING"):
+        make_device(PENDULUM, mosquitto.url(query="command_timeout=0.3"))
+
+
+def test_a_device_that_goes_silent_mid_episode(mosquitto: Mosquitto) -> None:
+    thread = serve(mosquitto.url())
+    server = thread.__enter__()
+    env = gym.make("robotkit/Pendulum-v0", device=mosquitto.url(query="period=0&timeout=0.3"))
+    try:
+        env.reset(seed=0)
+        thread.__exit__(None, None, None)
+        with pytest.raises(DeviceTimeout, match="went silent"):
+            env.step(np.zeros(1, np.float32))
+    finally:
+        env.close()
+    assert server.stats.actions == 0
+
+
+def test_no_broker_is_a_clear_error(tmp_path: Path) -> None:
+    from broker import free_port
+
+    with pytest.raises(DeviceError, match="cannot reach the MQTT broker"):
+        make_device(PENDULUM, f"mqtt://127.0.0.1:{free_port()}/pendulum-01")
+
+
+def test_wrong_password_is_refused_clearly(tmp_path: Path) -> None:
+    broker = Mosquitto(tmp_path, users={"robot": "s3cret"}).start()
+    try:
+        with pytest.raises(DeviceError, match=r"refused the connection.*user name and password"):
+            make_device(PENDULUM, broker.url(credentials="robot:wrong"))
+        with serve(broker.url(credentials="robot:s3cret")):
+            device = make_device(PENDULUM, broker.url(credentials="robot:s3cret", query=FAST))
+            try:
+                device.reset(seed=0)
+                device.step(np.zeros(1, np.float32))
+            finally:
+                device.close()
+    finally:
+        broker.stop()
+
+
+def test_real_time_mode_streams_on_its_own_clock(mosquitto: Mosquitto) -> None:
+    with serve(mosquitto.url(), lockstep=False, stream_period_s=0.01) as server:
+        device = make_device(PENDULUM, mosquitto.url(query="period=0.03&timeout=1"))
+        try:
+            first = device.reset(seed=0)
+            readings = [device.step(np.zeros(1, np.float32)) for _ in range(10)]
+        finally:
+            device.close()
+    assert [r.ack_seq for r in readings] == list(range(1, 11))
+    times = [first.device_time_us] + [r.device_time_us for r in readings]
+    assert all(b > a for a, b in itertools.pairwise(times))
+    assert server.stats.observations > 10  # it streamed between the actions too
+    assert all("latency_ms" in r.timing for r in readings)
+
+
+def test_status_is_retained_with_last_will(mosquitto: Mosquitto) -> None:
+    thread = serve(mosquitto.url())
+    thread.__enter__()
+    device = make_device(PENDULUM, mosquitto.url(query=FAST))
+    try:
+        deadline = time.monotonic() + 2
+        while device.transport.device_status != "online" and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            time.sleep(0.01)
+        assert device.transport.device_status == "online"  # type: ignore[attr-defined]
+        thread.__exit__(None, None, None)
+        deadline = time.monotonic() + 2
+        while device.transport.device_status != "offline" and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            time.sleep(0.01)
+        assert device.transport.device_status == "offline"  # type: ignore[attr-defined]
+    finally:
+        device.close()
+
+
+def test_bad_urls_are_clear() -> None:
+    with pytest.raises(ValueError, match="robot-id"):
+        MqttAddress.parse("mqtt://127.0.0.1:1883/")
+    with pytest.raises(ValueError, match="unknown device URL parameter"):
+        make_device(PENDULUM, "mqtt://127.0.0.1:1/pendulum-01?nope=1")
+    address = MqttAddress.parse("mqtts://u%40x:p%3Aw@broker.local/pendulum-02?ca=/tmp/ca.pem")
+    assert (address.username, address.password, address.port) == ("u@x", "p:w", 8883)
+    assert address.tls and address.ca_file == "/tmp/ca.pem"
