@@ -9,6 +9,7 @@ recurrent weights are scaled up so that the hidden state really matters to the a
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -129,3 +130,32 @@ def stand_in(algo: str = "r-td3", **options: object) -> StandInPolicy:
     """A stand-in policy in eval mode."""
     policy = StandInPolicy(algo, **options)  # type: ignore[arg-type]
     return policy.eval()
+
+
+def make_policy(algo: str = "r-td3", seed: int = 0) -> torch.nn.Module:
+    """The trainer's policy for ``algo`` on the pendulum with seeded random actor weights
+    (the stand-in where the trainer's package is absent)."""
+    try:
+        from robotkit.agents.policy import build_policy
+        from robotkit.train.config import TrainConfig
+    except ImportError:
+        return stand_in(algo, action_dim=5 if algo.endswith("dqn") else 1, seed=seed)
+    torch.manual_seed(seed)
+    return build_policy(TrainConfig(algo=algo, seed=seed).resolved()).eval()
+
+
+def make_run_dir(path: Path, algo: str = "r-td3", seed: int = 0) -> Path:
+    """A run directory as training leaves it (config, encoder, one checkpoint), without
+    training: the checkpoint holds a freshly initialised policy."""
+    from robotkit.agents.policy import build_policy
+    from robotkit.train.config import TrainConfig
+    from robotkit.train.rundir import RunDir
+
+    config = TrainConfig(algo=algo, seed=seed).resolved()
+    run = RunDir.create(path, config)
+    torch.manual_seed(seed)
+    policy = build_policy(config, run_name=run.name)
+    if "hidden" in policy.state_names:
+        run.save_encoder(policy.encoder)  # type: ignore[arg-type]
+    run.save_checkpoint(1000, policy, {}, {"step": 1000}, lambda folder: folder.mkdir())
+    return path

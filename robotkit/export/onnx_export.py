@@ -493,9 +493,17 @@ def export_run(
     if not run_dir.is_dir():
         raise FileNotFoundError(f"no run directory at {run_dir}")
     policy = load_policy(run_dir, checkpoint)
-    source = (
-        run_dir.resolve().name
-        if checkpoint == "latest"
-        else f"{run_dir.resolve().name}/{checkpoint}"
+    return export_policy(
+        policy, path, quantize=quantize, source_run=_source_name(run_dir, checkpoint)
     )
-    return export_policy(policy, path, quantize=quantize, source_run=source)
+
+
+def _source_name(run_dir: Path, checkpoint: str) -> str:
+    """``<run name>/<checkpoint folder>``, with ``latest`` resolved where the run says."""
+    try:
+        from robotkit.train.rundir import RunDir
+
+        folder = RunDir.open(run_dir).checkpoint_path(checkpoint).name
+    except (ImportError, ValueError):
+        folder = checkpoint
+    return f"{run_dir.resolve().name}/{folder}"

@@ -1,0 +1,106 @@
+"""``robotkit export`` (needs torch) and ``robotkit run`` (onnxruntime only, never torch).
+
+Both live here because they are two ends of one file format; the torch import happens
+inside ``export`` alone, so ``robotkit run`` works where torch is not installed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+def _kib(size: int) -> str:
+    return f"{size / 1024:.0f} KiB"
+
+
+@click.command()
+@click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Where to write the policy (.onnx).",
+)
+@click.option(
+    "--checkpoint",
+    default="latest",
+    show_default=True,
+    help="'latest' or a checkpoint folder name of the run (step_00010000).",
+)
+@click.option(
+    "--quantize",
+    type=click.Choice(["int8"]),
+    default=None,
+    help="Quantise the weights to int8 (onnxruntime dynamic quantisation); prints the "
+    "action error it costs over a twin episode.",
+)
+def export(run_dir: Path, output: Path, checkpoint: str, quantize: str | None) -> None:
+    """Export the policy of the training run RUN_DIR to one ONNX file.
+
+    The graph holds the observation normalisation, the frozen GRU encoder, the actor and
+    the action scale; the recurrent state is an explicit input and output. The file is
+    checked against the torch policy over one twin episode before it is written.
+    """
+    try:
+        from robotkit.export import export_run
+    except ImportError as error:
+        raise click.ClickException(
+            f"robotkit export needs torch and onnx ({error}); pip install 'robotkit[train]'"
+        ) from error
+    try:
+        result = export_run(run_dir, output, checkpoint=checkpoint, quantize=quantize)
+    except (ValueError, FileNotFoundError) as error:
+        raise click.ClickException(str(error)) from error
+    info = result.info
+    state = ", ".join(info.state_names) or "no state"
+    click.echo(
+        f"wrote {result.path} ({_kib(result.size_bytes)}): {info.algo} policy for the "
+        f"{info.robot}, observation {info.observation_dim}, {state}"
+    )
+    what = "Q-values" if info.discrete else "actions"
+    click.echo(f"onnxruntime vs torch {what}: {result.parity.describe()}")
+    if result.quantization_error is not None:
+        click.echo(f"int8 vs float {what}: {result.quantization_error.describe()}")
+
+
+@click.command()
+@click.argument("policy", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--device", default="twin", show_default=True, help="twin, mqtt://host:port/id, serial://..."
+)
+@click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option(
+    "--robot", default=None, help="Refuse the policy unless it was exported for this robot."
+)
+def run(policy: Path, device: str, episodes: int, seed: int, robot: str | None) -> None:
+    """Run the exported POLICY (.onnx) on its robot and print each episode's return.
+
+    Needs onnxruntime and numpy only. The robot and action mode come from the file.
+    """
+    from robotkit.devices import DeviceError
+    from robotkit.rollout import RolloutPolicy, run_rollout
+    from robotkit.runtime import read_info
+
+    try:
+        info = read_info(policy)
+        if robot is None:
+            robot = info.robot
+        click.echo(f"{info.algo} policy for the {info.robot} ({policy.name}) on {device}")
+        returns = []
+        rollout = run_rollout(
+            robot, RolloutPolicy("onnx", policy), episodes, seed, info.discrete, device
+        )
+        for result in rollout:
+            returns.append(result.episode_return)
+            click.echo(
+                f"episode {result.episode}: return {result.episode_return:9.2f}  "
+                f"steps {result.steps}  safety trips {result.safety_trips}"
+            )
+    except (ValueError, FileNotFoundError, DeviceError) as error:
+        raise click.ClickException(str(error)) from error
+    if len(returns) > 1:
+        click.echo(f"mean return over {len(returns)} episodes: {sum(returns) / len(returns):.2f}")
