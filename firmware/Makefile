@@ -13,7 +13,7 @@ BUILD ?= build
 CXX ?= g++
 FUZZ_CXX ?= clang++-14
 CROSS_CXX ?= arm-none-eabi-g++
-FUZZ_RUNS ?= 20000
+FUZZ_RUNS ?= 200000
 
 LIB_DIR := lib/robotkit/src
 LIB_SRC := $(sort $(wildcard $(LIB_DIR)/robotkit/*.cpp))

@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from robotkit.calibration import CalibrationError, CalibrationRecord
 from robotkit.devices.twin.pendulum import PendulumTwin
 from robotkit.mcu import (
     CommandWatchdog,
@@ -25,6 +26,7 @@ from robotkit.mcu import (
     wrapped_count_delta,
 )
 from robotkit.mcu.core import StreamScheduler
+from robotkit.protocol import Codec, FrameSplitter, RobotKind, cobs_decode, cobs_encode, crc16
 from robotkit.robots.pendulum import PENDULUM
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,3 +139,55 @@ def test_vectors_are_what_the_generator_writes() -> None:
         check=False,
     )
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+# -- protocol: the Python codec reads the bytes it wrote, and refuses the bad ones --------
+CODEC = load("codec.json")
+
+
+@pytest.mark.parametrize("case", CODEC["valid"], ids=lambda case: case["name"])
+def test_codec_packets(case: dict[str, Any]) -> None:
+    codec = Codec(RobotKind(case["kind"]))
+    packet = codec.decode(bytes.fromhex(case["packet"]))
+    assert packet is not None
+    header = packet.header
+    assert (header.message_id, header.seq, header.ack_seq) == (
+        case["message_id"],
+        case["seq"],
+        case["ack_seq"],
+    )
+    assert (header.device_time_us, header.safety) == (case["device_time_us"], case["safety"])
+    assert packet.body.pack().hex() == case["payload"]
+    frame = bytes.fromhex(case["frame"])
+    assert frame[-1] == 0 and 0 not in frame[:-1]
+    assert cobs_decode(frame[:-1]).hex() == case["packet"]
+
+
+@pytest.mark.parametrize("case", CODEC["rejected"], ids=lambda case: case["name"])
+def test_codec_rejections(case: dict[str, Any]) -> None:
+    codec = Codec(RobotKind(case["kind"]))
+    assert codec.decode(bytes.fromhex(case["packet"])) is None
+    assert codec.rejected[case["reason"]] == 1 and codec.rejected_total == 1
+
+
+def test_cobs_crc_and_splitter() -> None:
+    for case in CODEC["cobs"]:
+        assert cobs_encode(bytes.fromhex(case["data"])).hex() == case["encoded"]
+        assert cobs_decode(bytes.fromhex(case["encoded"])).hex() == case["data"]
+    for case in CODEC["crc"]:
+        assert crc16(bytes.fromhex(case["data"])) == case["crc"]
+    split = CODEC["splitter"]
+    splitter = FrameSplitter(157)
+    assert [f.hex() for f in splitter.feed(bytes.fromhex(split["stream"]))] == split["frames"]
+    assert splitter.oversized == split["oversized"]
+
+
+def test_calibration_records() -> None:
+    data = load("calibration.json")
+    for case in data["good"]:
+        record = CalibrationRecord.from_bytes(bytes.fromhex(case["record"]), case["robot"])
+        assert list(record.values.values()) == case["values"]
+        assert record.to_bytes().hex() == case["record"]
+    for case in data["bad"]:
+        with pytest.raises(CalibrationError):
+            CalibrationRecord.from_bytes(bytes.fromhex(case["record"]), case["robot"])

@@ -16,12 +16,16 @@ import argparse
 import json
 import math
 import random
+import struct
 import sys
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from robotkit.calibration import CalibrationError, CalibrationRecord
 from robotkit.mcu import (
     CommandWatchdog,
     ExponentialFilter,
@@ -32,6 +36,27 @@ from robotkit.mcu import (
     wrapped_count_delta,
 )
 from robotkit.mcu.core import StreamScheduler
+from robotkit.protocol import (
+    Ack,
+    AckStatus,
+    Action,
+    ActionDiscrete,
+    CalibrationData,
+    Codec,
+    Configure,
+    Empty,
+    Error,
+    ErrorCode,
+    FrameSplitter,
+    MessageId,
+    Observation,
+    RobotKind,
+    SafetyTrip,
+    StartEpisode,
+    Stream,
+    cobs_encode,
+    crc16,
+)
 from robotkit.robots.pendulum import PENDULUM
 
 VECTORS = Path(__file__).resolve().parents[2] / "tests" / "vectors"
@@ -422,6 +447,257 @@ def pendulum_scenarios() -> list[Callable[[], PendulumScript]]:
     ]
 
 
+def _packet(
+    kind: int,
+    message_id: int,
+    payload: bytes,
+    version: int = 1,
+    length: int | None = None,
+    seq: int = 7,
+) -> bytes:
+    """A raw packet with a valid CRC, for the malformed cases the codec cannot write."""
+    size = len(payload) if length is None else length
+    body = struct.pack("<BBBBIIQHH", version, kind, message_id, 0, seq, 0xFFFF_FFFF, 123, size, 0)
+    body += payload
+    return body + crc16(body).to_bytes(2, "little")
+
+
+def _body_fields(body: Any) -> Json:
+    fields: Json = {}
+    if isinstance(body, Observation | Action):
+        fields["values"] = [float(v) for v in np.asarray(body.values, dtype=np.float32)]
+    return fields
+
+
+def codec_vectors() -> Json:
+    """Packets written by the Python codec (robotkit.protocol): both decoders must agree."""
+    pendulum = Codec(RobotKind.PENDULUM)
+    quadruped = Codec(RobotKind.QUADRUPED)
+    valid: list[Json] = []
+
+    def add(
+        name: str,
+        codec: Codec,
+        body: Any,
+        seq: int,
+        ack_seq: int = 0xFFFF_FFFF,
+        time_us: int = 0,
+        safety: int = 0,
+    ) -> bytes:
+        data = codec.encode(body, seq=seq, ack_seq=ack_seq, device_time_us=time_us, safety=safety)
+        decoded = codec.decode(data)
+        assert decoded is not None, name
+        valid.append(
+            {
+                "name": name,
+                "kind": int(codec.kind),
+                "message_id": int(body.message_id),
+                "seq": seq,
+                "ack_seq": ack_seq,
+                "device_time_us": time_us,
+                "safety": safety,
+                "payload": body.pack().hex(),
+                "packet": data.hex(),
+                "frame": (cobs_encode(data) + b"\x00").hex(),
+                **_body_fields(body),
+            }
+        )
+        return data
+
+    obs = np.array([0.5, -0.866, 1.25, -0.3, 4.5, 0.125], dtype=np.float32)
+    add("observation", pendulum, Observation(obs), 1, 0, 2_000_123, int(SafetyFlag.SPIN))
+    add("observation_no_ack", pendulum, Observation(np.zeros(6, np.float32)), 2)
+    add("observation_wraps", pendulum, Observation(obs), 0xFFFF_FFFF, 0xFFFF_FFFE, 2**63 + 5, 0x7F)
+    add("action", pendulum, Action(np.array([-0.25], np.float32)), 3, time_us=99)
+    add("action_nan", pendulum, Action(np.array([math.nan], np.float32)), 4)  # MCU refuses it
+    add("action_discrete", pendulum, ActionDiscrete(4), 5)
+    add("action_discrete_out_of_range", pendulum, ActionDiscrete(9), 6)  # MCU refuses it
+    add("ping", pendulum, Empty(MessageId.PING), 7)
+    add("start_episode", pendulum, StartEpisode(2000, 42), 8)
+    add("start_episode_unseeded", pendulum, StartEpisode(1500, None), 9)
+    add("stream_on", pendulum, Stream(True), 10)
+    add("stream_off", pendulum, Stream(False), 11)
+    add("configure", pendulum, Configure(0.25, 25_000), 12)
+    add("read_calibration", pendulum, Empty(MessageId.READ_CALIBRATION), 13)
+    record = CalibrationRecord.default("pendulum").replace(encoder_offset_counts=12.0)
+    add(
+        "write_calibration",
+        pendulum,
+        CalibrationData(MessageId.WRITE_CALIBRATION, record.to_bytes()),
+        14,
+    )
+    add("safe_stop", pendulum, Empty(MessageId.SAFE_STOP), 15)
+    add("ack", pendulum, Ack(int(MessageId.START_EPISODE), AckStatus.OK, 8, 100), 16)
+    add("ack_busy", pendulum, Ack(int(MessageId.CONFIGURE), AckStatus.BUSY, 9, 101), 17)
+    add("safety_trip", pendulum, SafetyTrip(int(SafetyFlag.WATCHDOG)), 18)
+    add("error", pendulum, Error(ErrorCode.BAD_ACTION, int(MessageId.ACTION), 4, "non-finite"), 19)
+    add("error_utf8", pendulum, Error(ErrorCode.INTERNAL, 0, 0, "θ ω — ok"), 20)
+    add("error_max_text", pendulum, Error(ErrorCode.BAD_PACKET, 0, 0, "x" * 64), 21)
+    add("calibration", pendulum, CalibrationData(MessageId.CALIBRATION, record.to_bytes()), 22)
+    add(
+        "quadruped_observation",
+        quadruped,
+        Observation(np.linspace(-1, 1, 13, dtype=np.float32)),
+        23,
+        22,
+        5_000_000,
+    )
+    add("quadruped_action", quadruped, Action(np.linspace(-1, 1, 8, dtype=np.float32)), 24)
+    zeros = add("zeros_in_payload", pendulum, Observation(np.zeros(6, np.float32)), 256)
+    assert 0 in zeros
+
+    rejected: list[Json] = []
+
+    def reject(name: str, data: bytes, codec: Codec = pendulum) -> None:
+        before = dict(codec.rejected)
+        assert codec.decode(data) is None, name
+        (reason,) = [r for r in codec.rejected if codec.rejected[r] != before[r]]
+        rejected.append(
+            {"name": name, "kind": int(codec.kind), "packet": data.hex(), "reason": reason}
+        )
+
+    good = pendulum.encode(Action(np.array([0.5], np.float32)), seq=1)
+    reject("empty", b"")
+    reject("header_only", good[:24])
+    reject("one_short", good[:-1])
+    reject("truncated_payload", _packet(1, 0x10, b"\x00\x00", length=4))
+    reject("too_long", bytes(200))
+    reject("wrong_version", bytes([2]) + good[1:])
+    reject("wrong_version_first", bytes([0]) * 30)
+    reject("length_over_max", _packet(1, 0x10, b"", length=129))
+    reject("byte_after_crc", good + b"\x00")
+    flipped = bytearray(good)
+    flipped[26] ^= 0x01
+    reject("bad_crc_payload", bytes(flipped))
+    flipped = bytearray(good)
+    flipped[-1] ^= 0x80
+    reject("bad_crc_stored", bytes(flipped))
+    reject("wrong_robot", quadruped.encode(Action(np.zeros(8, np.float32)), seq=1))
+    reject("wrong_robot_kind_0", _packet(0, 0x10, bytes(4)))
+    reject("unknown_message", _packet(1, 0x7F, b""))
+    reject("unknown_message_0", _packet(1, 0x00, b""))
+    reject("action_short", _packet(1, 0x10, bytes(3)))
+    reject("action_quadruped_size", _packet(1, 0x10, bytes(32)))
+    reject("observation_size", _packet(1, 0x01, bytes(20)))
+    reject("discrete_empty", _packet(1, 0x11, b""))
+    reject("ping_with_payload", _packet(1, 0x20, b"\x01"))
+    reject("start_episode_short", _packet(1, 0x21, bytes(8)))
+    reject("stream_two", _packet(1, 0x22, b"\x02"))
+    reject("configure_nan", _packet(1, 0x23, struct.pack("<fI", math.nan, 0)))
+    reject("configure_inf", _packet(1, 0x23, struct.pack("<fI", math.inf, 0)))
+    reject("ack_bad_status", _packet(1, 0x30, struct.pack("<BBII", 0x21, 9, 1, 1)))
+    reject("safety_trip_long", _packet(1, 0x31, b"\x01\x02"))
+    reject("error_short", _packet(1, 0x32, bytes(5)))
+    reject("error_code_0", _packet(1, 0x32, struct.pack("<BBI", 0, 0, 0)))
+    reject("error_bad_utf8", _packet(1, 0x32, struct.pack("<BBI", 1, 0, 0) + b"\xff"))
+    reject("error_surrogate", _packet(1, 0x32, struct.pack("<BBI", 1, 0, 0) + b"\xed\xa0\x80"))
+    reject("error_overlong", _packet(1, 0x32, struct.pack("<BBI", 1, 0, 0) + b"\xc0\x80"))
+    reject("error_cut_char", _packet(1, 0x32, struct.pack("<BBI", 1, 0, 0) + "θ".encode()[:1]))
+    reject("error_text_65", _packet(1, 0x32, struct.pack("<BBI", 1, 0, 0) + b"y" * 65))
+
+    cobs = []
+    for data in [
+        b"",
+        b"\x00",
+        b"\x00\x00",
+        b"\x11\x22\x00\x33",
+        b"\x11\x00",
+        bytes(range(1, 255)),
+        bytes(range(1, 256)),
+        bytes([1] * 254) + b"\x00",
+        bytes([7] * 600),
+    ]:
+        cobs.append({"data": data.hex(), "encoded": cobs_encode(data).hex()})
+
+    splitter = FrameSplitter(157)
+    stream = (
+        b"\x00"
+        + bytes.fromhex(valid[0]["frame"])
+        + b"garbage"
+        + b"\x00\x00"
+        + bytes([5] * 300)
+        + b"\x00"
+        + bytes.fromhex(valid[3]["frame"])
+    )
+    frames = splitter.feed(stream)
+    assert splitter.oversized == 1 and len(frames) == 3
+    split = {
+        "stream": stream.hex(),
+        "frames": [f.hex() for f in frames],
+        "oversized": splitter.oversized,
+    }
+
+    crc = [
+        {"data": b"123456789".hex(), "crc": crc16(b"123456789")},
+        {"data": "", "crc": crc16(b"")},
+        {"data": bytes(range(256)).hex(), "crc": crc16(bytes(range(256)))},
+    ]
+    assert crc[0]["crc"] == 0x29B1
+    return {"valid": valid, "rejected": rejected, "cobs": cobs, "splitter": split, "crc": crc}
+
+
+def _f32(record: CalibrationRecord) -> list[float]:
+    """The values as the record carries them (float32)."""
+    return [float(np.float32(v)) for v in record.values.values()]
+
+
+def calibration_vectors() -> Json:
+    """Records written and checked by robotkit.calibration."""
+    good = []
+    for robot in ("pendulum", "quadruped"):
+        default = CalibrationRecord.default(robot)
+        good.append(
+            {
+                "robot": robot,
+                "values": _f32(default),
+                "record": default.to_bytes().hex(),
+            }
+        )
+    tuned = CalibrationRecord.default("pendulum").replace(
+        encoder_offset_counts=517.0,
+        arm_center_counts=2010.25,
+        servo_trim=-0.03,
+        servo_direction=-1.0,
+    )
+    good.append(
+        {
+            "robot": "pendulum",
+            "values": _f32(tuned),
+            "record": tuned.to_bytes().hex(),
+        }
+    )
+    bad = []
+
+    def refuse(name: str, data: bytes, robot: str, reason: str) -> None:
+        try:
+            CalibrationRecord.from_bytes(data, robot)
+        except CalibrationError:
+            bad.append({"name": name, "robot": robot, "record": data.hex(), "reason": reason})
+            return
+        raise AssertionError(f"{name} was accepted")
+
+    record = tuned.to_bytes()
+
+    def recrc(body: bytes) -> bytes:
+        return body + crc16(body).to_bytes(2, "little")
+
+    refuse("too_short", record[:5], "pendulum", "too_short")
+    refuse("bad_crc", record[:-1] + bytes([record[-1] ^ 1]), "pendulum", "bad_crc")
+    refuse("truncated", record[:-3] + record[-2:], "pendulum", "bad_crc")
+    refuse("bad_version", recrc(b"\x02" + record[1:-2]), "pendulum", "bad_version")
+    refuse("wrong_robot", record, "quadruped", "wrong_robot")
+    refuse("bad_count", recrc(record[:2] + b"\x04" + record[3:-6]), "pendulum", "bad_count")
+    refuse(
+        "extra_value",
+        recrc(record[:2] + b"\x05" + record[3:-2] + bytes(4)),
+        "pendulum",
+        "bad_count",
+    )
+    nan = struct.pack("<f", math.nan)
+    refuse("not_finite", recrc(record[:4] + nan + record[8:-2]), "pendulum", "not_finite")
+    return {"good": good, "bad": bad}
+
+
 def pendulum_vectors() -> Json:
     table = [action.command_delta for action in PENDULUM.discrete_actions]
     return {
@@ -443,6 +719,8 @@ GENERATORS: dict[str, Callable[[], Json]] = {
     "watchdog.json": watchdog_vectors,
     "scheduler.json": scheduler_vectors,
     "pendulum.json": pendulum_vectors,
+    "codec.json": codec_vectors,
+    "calibration.json": calibration_vectors,
 }
 
 
