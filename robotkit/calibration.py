@@ -14,7 +14,7 @@ import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -54,6 +54,9 @@ class CalibrationRecord:
         for name, value in self.values.items():
             if not math.isfinite(value):
                 raise CalibrationError(f"calibration field {name} must be finite, got {value}")
+        # The record holds float32: keep exactly what the board will store.
+        rounded = {name: float(np.float32(value)) for name, value in self.values.items()}
+        object.__setattr__(self, "values", rounded)
 
     @classmethod
     def default(cls, robot: str) -> CalibrationRecord:
@@ -163,3 +166,42 @@ def zero_pendulum_encoder(
     old = record.values["encoder_offset_counts"]
     new = (old + error / (2 * math.pi) * encoder_counts) % encoder_counts
     return EncoderZero(old, new, measured, resultant)
+
+
+class CalibratableDevice(Protocol):
+    """What calibrating needs from a device (``robotkit.devices.remote.RemoteDevice``)."""
+
+    discrete: bool
+
+    def read_calibration(self) -> bytes: ...
+
+    def write_calibration(self, record: bytes) -> None: ...
+
+    def reset(self, seed: int | None = None) -> Any: ...
+
+    def step(self, action: Any) -> Any: ...
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    before: CalibrationRecord
+    after: CalibrationRecord
+    encoder: EncoderZero
+
+
+def calibrate_pendulum(
+    device: CalibratableDevice, samples: int = 100, seed: int | None = None
+) -> CalibrationResult:
+    """Zero the pendulum encoder: read the record, hold the arm still while the pendulum
+    hangs for ``samples`` control periods, write the new offset, read it back to check."""
+    before = CalibrationRecord.from_bytes(device.read_calibration(), "pendulum")
+    reading = device.reset(seed=seed)
+    hold = 2 if device.discrete else np.array([reading.observation[5]], np.float32)
+    observations = [device.step(hold).observation for _ in range(samples)]
+    encoder = zero_pendulum_encoder(before, np.asarray(observations))
+    after = before.replace(encoder_offset_counts=encoder.new_offset_counts)
+    device.write_calibration(after.to_bytes())
+    stored = CalibrationRecord.from_bytes(device.read_calibration(), "pendulum")
+    if stored.to_bytes() != after.to_bytes():
+        raise CalibrationError("the device stored a different record than was written")
+    return CalibrationResult(before, stored, encoder)

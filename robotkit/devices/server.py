@@ -417,3 +417,56 @@ class ServerThread:
         self.server.stop()
         self._thread.join(timeout=5)
         self.server.close()
+
+
+def open_server(
+    robot: str,
+    mqtt_url: str | None = None,
+    serial_path: str | None = None,
+    lockstep: bool = False,
+    stream_period_s: float = DEFAULT_STREAM_PERIOD_S,
+    twin_url: str = "twin",
+    encoder_mount_offset_counts: float = 0.0,
+) -> tuple[DeviceServer, str]:
+    """A server for ``robot``'s twin on MQTT or serial, and where it listens.
+
+    ``serial_path`` ``"pty"`` opens a pseudo-terminal (the returned string is its path); any
+    other path is opened with pyserial as the device's end of a line.
+    """
+    from robotkit.devices.twin import make_twin
+    from robotkit.robots import get_robot
+
+    if (mqtt_url is None) == (serial_path is None):
+        raise ValueError("serve on exactly one of MQTT or serial")
+    spec = get_robot(robot)
+    transport: Transport
+    if mqtt_url is not None:
+        from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
+
+        address = MqttAddress.parse(mqtt_url)
+        transport = MqttTransport(address, role="device", wait_for_broker=True)
+        where = str(address)
+    else:
+        from robotkit.devices.transports.serial import PtyEndpoint, SerialTransport
+
+        if serial_path == "pty":
+            endpoint = PtyEndpoint()
+            transport = endpoint.transport()
+            where = endpoint.path
+        else:
+            assert serial_path is not None
+            transport = SerialTransport.open(serial_path)
+            where = serial_path
+    try:
+        twin = make_twin(spec, twin_url, discrete=False)
+    except BaseException:
+        transport.close()
+        raise
+    server = DeviceServer(
+        twin,
+        transport,
+        lockstep=lockstep,
+        stream_period_s=stream_period_s,
+        encoder_mount_offset_counts=encoder_mount_offset_counts,
+    )
+    return server, where

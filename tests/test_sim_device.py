@@ -1,0 +1,157 @@
+"""``robotkit sim-device`` and ``robotkit calibrate`` end to end (subprocess and CliRunner)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from broker import Mosquitto
+from click.testing import CliRunner
+
+from robotkit.cli import main
+from robotkit.devices import make_device
+from robotkit.devices.server import ServerThread, open_server
+from robotkit.robots import get_robot
+from robotkit.robots.pendulum import PENDULUM
+
+
+def _start(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "robotkit", "sim-device", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _stop(process: subprocess.Popen[str]) -> str:
+    if process.poll() is None:
+        os.kill(process.pid, signal.SIGTERM)
+    try:
+        _, err = process.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.kill(process.pid, signal.SIGKILL)
+        _, err = process.communicate()
+    return err
+
+
+def _connect(url: str, timeout_s: float = 20.0) -> object:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return make_device(PENDULUM, url)
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+@pytest.mark.broker
+def test_sim_device_over_mqtt_cli(mosquitto: Mosquitto) -> None:
+    process = _start("pendulum", "--mqtt", mosquitto.url(), "--lockstep")
+    try:
+        device = _connect(mosquitto.url(query="period=0&timeout=2&command_timeout=0.5"))
+        try:
+            device.reset(seed=0)  # type: ignore[attr-defined]
+            for _ in range(5):
+                reading = device.step(np.zeros(1, np.float32))  # type: ignore[attr-defined]
+            assert reading.ack_seq == 5
+        finally:
+            device.close()  # type: ignore[attr-defined]
+    finally:
+        err = _stop(process)
+    assert "5 actions" in err
+    assert process.returncode == 0
+
+
+def test_sim_device_over_a_pty_cli() -> None:
+    process = _start("pendulum", "--serial", "--lockstep")
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()
+        assert line.startswith("serial port: "), line
+        path = line.split(": ", 1)[1].strip()
+        device = make_device(PENDULUM, f"serial://{path}?period=0&timeout=2&command_timeout=5")
+        try:
+            device.reset(seed=0)
+            assert device.step(np.zeros(1, np.float32)).ack_seq == 1
+        finally:
+            device.close()
+    finally:
+        err = _stop(process)
+    assert "1 actions" in err
+
+
+def test_sim_device_needs_one_transport() -> None:
+    result = CliRunner().invoke(main, ["sim-device", "pendulum"])
+    assert result.exit_code != 0
+    assert "give one of --mqtt URL or --serial" in result.output
+
+
+@pytest.fixture
+def offset_server(mosquitto: Mosquitto) -> Iterator[Mosquitto]:
+    server, _ = open_server(
+        "pendulum", mqtt_url=mosquitto.url(), lockstep=True, encoder_mount_offset_counts=37.0
+    )
+    with ServerThread(server):
+        yield mosquitto
+
+
+@pytest.mark.broker
+def test_calibrate_zeroes_a_misplaced_encoder(offset_server: Mosquitto, tmp_path: object) -> None:
+    url = offset_server.url(query="period=0&timeout=2")
+    saved = f"{tmp_path}/pendulum-01.json"
+    result = CliRunner().invoke(
+        main, ["calibrate", "pendulum", "--device", url, "--yes", "--save", saved]
+    )
+    assert result.exit_code == 0, result.output
+    assert "encoder_offset_counts=0" in result.output.splitlines()[0]
+    from robotkit.calibration import CalibrationRecord
+
+    record = CalibrationRecord.load(saved)
+    assert record.values["encoder_offset_counts"] == pytest.approx(37.0, abs=3.0)
+    device = make_device(PENDULUM, url)
+    try:  # the device now reads hanging as π again
+        device.reset(seed=0)
+        hold = np.array([0.0], np.float32)
+        obs = np.array([device.step(hold).observation[:2] for _ in range(100)]).mean(axis=0)
+        assert abs(abs(np.arctan2(obs[1], obs[0])) - np.pi) < 3.0 / 1024 * 2 * np.pi
+    finally:
+        device.close()
+    shown = CliRunner().invoke(main, ["calibrate", "pendulum", "--device", url, "--show"])
+    assert f"encoder_offset_counts={record.values['encoder_offset_counts']:g}" in shown.output
+
+
+@pytest.mark.broker
+def test_calibrate_without_a_device_is_one_line(mosquitto: Mosquitto) -> None:
+    result = CliRunner().invoke(
+        main,
+        ["calibrate", "pendulum", "--device", mosquitto.url(query="command_timeout=0.2"), "--yes"],
+    )
+    assert result.exit_code == 1
+    assert result.output.startswith("Error: ") and "no answer to PING" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+@pytest.mark.broker
+def test_quadruped_served_over_mqtt(mosquitto: Mosquitto) -> None:
+    try:
+        spec = get_robot("quadruped")
+        server, _ = open_server("quadruped", mqtt_url=mosquitto.url("quad-01"), lockstep=True)
+    except (ImportError, ValueError) as error:
+        pytest.skip(f"quadruped twin not available: {error}")
+    with ServerThread(server):
+        device = make_device(spec, mosquitto.url("quad-01", query="period=0&timeout=5"))
+        try:
+            first = device.reset(seed=0)
+            assert first.observation.shape == (13,)
+            reading = device.step(np.zeros(8, np.float32))
+            assert reading.observation.shape == (13,) and reading.ack_seq == 1
+        finally:
+            device.close()
