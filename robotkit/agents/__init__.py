@@ -1,11 +1,22 @@
 """Agents: feature encoders, networks, the acting policy and one update rule per family.
 
-Importing this package needs torch (the ``train`` extra).
+``robotkit.agents.registry`` imports without torch; everything else needs the ``train``
+extra.
 """
 
 from __future__ import annotations
 
-from robotkit.agents.policy import TorchPolicy, build_policy, load_policy
+from typing import Any
+
 from robotkit.agents.registry import ALGORITHMS, AlgoInfo, get_algo
 
 __all__ = ["ALGORITHMS", "AlgoInfo", "TorchPolicy", "build_policy", "get_algo", "load_policy"]
+
+
+def __getattr__(name: str) -> Any:
+    # torch is imported on first use only, so the registry stays light
+    if name in ("TorchPolicy", "build_policy", "load_policy"):
+        from robotkit.agents import policy
+
+        return getattr(policy, name)
+    raise AttributeError(name)

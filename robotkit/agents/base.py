@@ -74,7 +74,7 @@ class Agent:
     # -- shared helpers -------------------------------------------------------------------
 
     def _clip(self, params: Sequence[Tensor]) -> None:
-        if self.config.grad_clip is not None:
+        if self.config.grad_clip:
             nn.utils.clip_grad_norm_(params, self.config.grad_clip, foreach=True)
 
     def _log(self, index: int, loss: Tensor) -> None:

@@ -98,4 +98,4 @@ class SAC(Agent):
         self.updates += 1
         self._log(0, qf_loss)
         self._log(1, actor_loss)
-        self._log(2, alpha)
+        self._log(2, alpha.squeeze())

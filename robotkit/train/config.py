@@ -67,7 +67,8 @@ class TrainConfig:
     exploration_noise: float = 0.1
     """TD3/DDPG: std of the Gaussian noise added to actions while collecting."""
     grad_clip: float | None = None
-    """Max gradient norm for actor and critic; R-/RA-: 0.1 (the paper); others: none."""
+    """Max gradient norm of actor and critic, 0 for none; default R-/RA-: 0.1 (the
+    paper), others: 0 (as their authors)."""
     update_every: int | None = None
     """Env steps between gradient updates (1; DQN 10)."""
     buffer_size: int = 1_000_000
@@ -122,8 +123,7 @@ class TrainConfig:
         default("learning_rate", 2.5e-4 if dqn else 3e-4)
         default("update_every", 10 if dqn else 1)
         default("encoder_seed", self.seed)
-        if self.grad_clip is None and info.encoder.startswith("gru"):
-            changes["grad_clip"] = 0.1
+        default("grad_clip", 0.1 if info.encoder.startswith("gru") else 0.0)
         config = dataclasses.replace(self, hidden=tuple(self.hidden), **changes)
         config.validate()
         return config
@@ -157,8 +157,8 @@ class TrainConfig:
             )
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")
-        if self.grad_clip is not None and self.grad_clip <= 0:
-            raise ValueError(f"grad-clip must be positive, got {self.grad_clip}")
+        if self.grad_clip is not None and self.grad_clip < 0:
+            raise ValueError(f"grad-clip must be >= 0 (0: no clipping), got {self.grad_clip}")
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
 

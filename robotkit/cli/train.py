@@ -1,0 +1,298 @@
+"""``robotkit train``, ``robotkit plot`` and ``robotkit encoder-memory``: thin shells over
+``robotkit.train``."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from robotkit.agents.registry import ALGORITHMS, get_algo
+from robotkit.robots import robot_names
+
+
+def _need_torch() -> None:
+    try:
+        import torch  # noqa: F401
+    except ImportError as error:
+        raise click.ClickException(
+            "training needs PyTorch: pip install 'robotkit[train]'"
+        ) from error
+
+
+def _hidden(value: str | None) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    try:
+        sizes = tuple(int(part) for part in value.split(","))
+    except ValueError:
+        raise click.BadParameter(
+            f"expected comma-separated widths like 256,256, got {value!r}"
+        ) from None
+    return sizes
+
+
+def _grad_clip(value: str | None) -> float | None:
+    if value is None:
+        return None
+    if value.lower() in ("none", "off"):
+        return 0.0
+    try:
+        return float(value)
+    except ValueError:
+        raise click.BadParameter(f"expected a number or 'none', got {value!r}") from None
+
+
+def _fmt(value: float) -> str:
+    return "—" if math.isnan(value) else f"{value:.1f}"
+
+
+# option name -> TrainConfig field, for the options that shape a run (fixed on --resume)
+_SHAPING = {
+    "warmup_steps": "warmup_steps",
+    "batch_size": "batch_size",
+    "learning_rate": "learning_rate",
+    "hidden": "hidden",
+    "grad_clip": "grad_clip",
+    "buffer_size": "buffer_size",
+    "eval_interval": "eval_interval",
+    "eval_episodes": "eval_episodes",
+    "checkpoint_interval": "checkpoint_interval",
+    "observation_norm": "observation_norm",
+    "encoder_hidden": "encoder_hidden",
+    "encoder_layers": "encoder_layers",
+    "recurrent_scale": "recurrent_scale",
+    "encoder_seed": "encoder_seed",
+    "stack_k": "stack_k",
+    "threads": "torch_threads",
+    "seed_replay": "seed_replay",
+}
+
+
+@click.command()
+@click.argument("robot", type=click.Choice(robot_names()))
+@click.option(
+    "--algo",
+    type=click.Choice(list(ALGORITHMS)),
+    default=None,
+    help="Algorithm [default: r-td3; on --resume: the run's].",
+)
+@click.option("--steps", type=click.IntRange(min=1), default=None, help="Total env steps.")
+@click.option("--seed", type=int, default=None, help="Seed [default: 0].")
+@click.option(
+    "--run-dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Run directory [default: runs/ROBOT-ALGO-seedN-TIME].",
+)
+@click.option("--resume", is_flag=True, help="Continue the run in --run-dir from its checkpoint.")
+@click.option(
+    "--device", default=None, help="twin (default), twin://ideal, mqtt://..., serial://..."
+)
+@click.option("--discrete", is_flag=True, help="Train on the robot's discrete env (dqn, r-dqn).")
+@click.option("--warmup-steps", type=click.IntRange(min=0), default=None)
+@click.option("--batch-size", type=click.IntRange(min=1), default=None)
+@click.option("--learning-rate", type=click.FloatRange(min=0, min_open=True), default=None)
+@click.option("--hidden", default=None, help="Actor/critic widths, e.g. 256,256.")
+@click.option("--grad-clip", default=None, help="Max gradient norm, or 'none'.")
+@click.option("--buffer-size", type=click.IntRange(min=2), default=None)
+@click.option("--eval-interval", type=click.IntRange(min=1), default=None)
+@click.option("--eval-episodes", type=click.IntRange(min=1), default=None)
+@click.option("--checkpoint-interval", type=click.IntRange(min=1), default=None)
+@click.option("--observation-norm", type=click.Choice(["bounds", "none"]), default=None)
+@click.option("--encoder-hidden", type=click.IntRange(min=1), default=None)
+@click.option("--encoder-layers", type=click.IntRange(min=1), default=None)
+@click.option("--recurrent-scale", type=click.FloatRange(min=0, min_open=True), default=None)
+@click.option("--encoder-seed", type=int, default=None)
+@click.option("--stack-k", type=click.IntRange(min=1), default=None)
+@click.option("--threads", type=click.IntRange(min=1), default=None, help="torch threads [1].")
+@click.option(
+    "--seed-replay",
+    type=click.Path(file_okay=False, exists=True),
+    default=None,
+    help="Start from the replay of an earlier run (same robot and encoder).",
+)
+@click.option("--quiet", is_flag=True, help="No progress line.")
+def train(
+    robot: str,
+    algo: str | None,
+    steps: int | None,
+    seed: int | None,
+    run_dir: Path | None,
+    resume: bool,
+    device: str | None,
+    discrete: bool,
+    quiet: bool,
+    **options: Any,
+) -> None:
+    """Train ALGO on ROBOT (its MuJoCo twin unless --device names hardware)."""
+    _need_torch()
+    from robotkit.train.config import TrainConfig
+    from robotkit.train.loop import Progress, TrainingStopped
+    from robotkit.train.loop import train as run_training
+    from robotkit.train.rundir import RunDir
+
+    shown = [False]  # whether a progress line needs ending
+
+    def end_line() -> None:
+        if shown[0]:
+            click.echo(err=True)
+            shown[0] = False
+
+    try:
+        options["hidden"] = _hidden(options["hidden"])
+        options["grad_clip"] = _grad_clip(options["grad_clip"])
+        given = {name: value for name, value in options.items() if value is not None}
+        if resume:
+            if run_dir is None:
+                raise ValueError("--resume needs --run-dir")
+            if given or seed is not None:
+                names = ", ".join(
+                    "--" + n.replace("_", "-")
+                    for n in [*given, *(["seed"] if seed is not None else [])]
+                )
+                raise ValueError(f"{names} cannot change on --resume (only --steps and --device)")
+            stored = RunDir.open(run_dir).config
+            algo = algo or stored.algo
+            if (stored.robot, stored.algo) != (robot, algo):
+                raise ValueError(
+                    f"{run_dir} is a {stored.robot} {stored.algo} run, not {robot} {algo}"
+                )
+            config = dataclasses.replace(
+                stored, steps=steps or stored.steps, device=device or stored.device
+            )
+        else:
+            algo = algo or "r-td3"
+            if discrete and not get_algo(algo).discrete:
+                raise ValueError(
+                    f"{algo} needs continuous actions; on the discrete env use "
+                    + " or ".join(a for a, i in ALGORITHMS.items() if i.discrete)
+                )
+            fields = {_SHAPING[name]: value for name, value in given.items()}
+            config = TrainConfig(
+                robot=robot,
+                algo=algo,
+                seed=seed if seed is not None else 0,
+                device=device or "twin",
+                **({"steps": steps} if steps else {}),
+                **fields,
+            )
+            if run_dir is None:
+                stamp = time.strftime("%Y%m%d-%H%M%S")
+                run_dir = Path("runs") / f"{robot}-{algo}-seed{config.seed}-{stamp}"
+
+        def show(progress: Progress) -> None:
+            shown[0] = True
+            click.echo(
+                f"\rstep {progress.step:,}/{progress.total:,}  "
+                f"last return {_fmt(progress.last_return)}  "
+                f"last eval {_fmt(progress.last_eval)}  "
+                f"{progress.steps_per_s:.0f} steps/s ",
+                err=True,
+                nl=False,
+            )
+
+        if not quiet:
+            click.echo(
+                f"{'resuming' if resume else 'training'} {robot} {algo} in {run_dir}", err=True
+            )
+        result = run_training(config, run_dir, resume=resume, progress=None if quiet else show)
+    except TrainingStopped as stopped:
+        end_line()
+        raise click.ClickException(
+            f"{stopped}; resume with: robotkit train {robot} --algo {algo} "
+            f"--run-dir {stopped.run_dir} --resume"
+        ) from stopped
+    except (ValueError, FileNotFoundError, OSError) as error:
+        end_line()
+        raise click.ClickException(str(error).splitlines()[0]) from error
+    end_line()
+    click.echo(
+        f"{result.steps:,} steps, {result.episodes} episodes; last eval "
+        f"{_fmt(result.last_eval_mean)} ± {_fmt(result.last_eval_std)}; run dir {result.run_dir}"
+    )
+
+
+@click.command()
+@click.argument(
+    "run_dirs", nargs=-1, required=True, type=click.Path(file_okay=False, path_type=Path)
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=Path("curves.png"),
+    show_default=True,
+)
+@click.option("--title", default=None)
+def plot(run_dirs: tuple[Path, ...], output: Path, title: str | None) -> None:
+    """Draw the learning curves of one or more RUN_DIRS into one PNG."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as error:
+        raise click.ClickException(
+            "plotting needs matplotlib: pip install 'robotkit[train]'"
+        ) from error
+    from robotkit.train.plot import plot_runs
+
+    try:
+        path = plot_runs(run_dirs, output, title)
+    except (ValueError, OSError) as error:
+        raise click.ClickException(str(error).splitlines()[0]) from error
+    click.echo(f"wrote {path}")
+
+
+@click.command("encoder-memory")
+@click.argument("run_dir", required=False, type=click.Path(file_okay=False, path_type=Path))
+@click.option("--robot", type=click.Choice(robot_names()), default="pendulum", show_default=True)
+@click.option("--hidden", type=click.IntRange(min=1), default=128, show_default=True)
+@click.option("--layers", type=click.IntRange(min=1), default=3, show_default=True)
+@click.option("--recurrent-scale", type=float, default=1.0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--episode-steps", type=click.IntRange(min=10), default=500, show_default=True)
+@click.option("--max-lag", type=click.IntRange(min=1), default=100, show_default=True)
+@click.option("--threshold", type=float, default=0.01, show_default=True)
+@click.option("--device", default="twin", show_default=True)
+def encoder_memory(
+    run_dir: Path | None,
+    robot: str,
+    hidden: int,
+    layers: int,
+    recurrent_scale: float,
+    seed: int,
+    episode_steps: int,
+    max_lag: int,
+    threshold: float,
+    device: str,
+) -> None:
+    """How many steps back a frozen GRU's encoding still reflects an observation.
+
+    Uses RUN_DIR's encoder, or a fresh one from the options. Records a random-action
+    trajectory on ROBOT, perturbs one observation and measures the encoding's change k
+    steps later, relative to its peak.
+    """
+    _need_torch()
+    from robotkit.train.memory import memory_of
+
+    try:
+        report, description = memory_of(
+            run_dir,
+            robot,
+            hidden,
+            layers,
+            recurrent_scale,
+            seed,
+            episode_steps,
+            max_lag,
+            threshold,
+            device,
+        )
+    except (ValueError, OSError) as error:
+        raise click.ClickException(str(error).splitlines()[0]) from error
+    click.echo(description)
+    click.echo(report.table(every=max(1, max_lag // 20)))
+    click.echo(f"memory horizon: {report.horizon} steps (effect >= {threshold:g} of its peak)")

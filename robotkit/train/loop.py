@@ -1,0 +1,418 @@
+"""The one environment loop every algorithm trains in (Algorithm 1 of the paper).
+
+Per env step: encode the new observation once (the frozen encoder, or nothing), act
+(random during warm-up, then the agent's exploration), step the env, store the feature row
+in replay, and make one gradient update. Episodes, evaluations and checkpoints are counted
+in env steps. The update rules live in ``robotkit.agents``; this file knows none of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from robotkit.agents.base import Agent
+from robotkit.agents.encoder import GRUEncoder
+from robotkit.agents.policy import TorchPolicy, build_policy
+from robotkit.agents.registry import get_algo
+from robotkit.devices import DeviceTimeout
+from robotkit.envs import env_id_for
+from robotkit.robots import get_robot
+from robotkit.train.config import TrainConfig
+from robotkit.train.replay import ReplayBuffer
+from robotkit.train.rundir import RunDir
+
+EVAL_SEED_OFFSET = 100
+"""The eval env is seeded with ``seed + 100`` at every evaluation (as Fujimoto's TD3)."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the progress line shows."""
+
+    step: int
+    total: int
+    last_return: float
+    last_eval: float
+    steps_per_s: float
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a finished (or stopped) run reports."""
+
+    run_dir: Path
+    steps: int
+    episodes: int
+    last_eval_mean: float
+    last_eval_std: float
+    evaluations: tuple[tuple[int, float, float], ...]
+    """(steps, eval mean, eval std) of this session's evaluations."""
+
+
+class TrainingStopped(RuntimeError):  # noqa: N818 - it is not always an error
+    """Training stopped early (device timeout, Ctrl-C) after saving a checkpoint."""
+
+    def __init__(self, message: str, run_dir: Path, step: int) -> None:
+        super().__init__(message)
+        self.run_dir = run_dir
+        self.step = step
+
+
+def make_agent(config: TrainConfig, policy: TorchPolicy, rng: np.random.Generator) -> Agent:
+    """The update rule of ``config.algo`` around ``policy``'s actor."""
+    family = get_algo(config.algo).family
+    if family == "td3":
+        from robotkit.agents.td3 import TD3
+
+        return TD3(config, policy, rng)
+    if family == "ddpg":
+        from robotkit.agents.ddpg import DDPG
+
+        return DDPG(config, policy, rng)
+    if family == "sac":
+        from robotkit.agents.sac import SAC
+
+        return SAC(config, policy, rng)
+    from robotkit.agents.dqn import DQN
+
+    return DQN(config, policy, rng)
+
+
+def make_env(config: TrainConfig) -> gym.Env[Any, Any]:
+    """The env of ``config``: the robot's discrete env for discrete algorithms."""
+    env_id = env_id_for(config.robot, discrete=get_algo(config.algo).discrete)
+    return gym.make(env_id, device=config.device)
+
+
+def evaluate(
+    policy: TorchPolicy, env: gym.Env[Any, Any], episodes: int, seed: int | None
+) -> tuple[float, float, list[float]]:
+    """Mean and std of ``episodes`` returns of the deterministic policy (no exploration);
+    the first reset is seeded with ``seed``."""
+    returns: list[float] = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed if episode == 0 else None)
+        state = policy.initial_state(1)
+        total, done = 0.0, False
+        while not done:
+            with torch.inference_mode():
+                out, *state_list = policy(torch.from_numpy(obs).unsqueeze(0), *state)
+            state = tuple(state_list)
+            action: Any = int(out.argmax()) if policy.discrete else out[0].numpy()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return float(np.mean(returns)), float(np.std(returns)), returns
+
+
+def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[TrainConfig, RunDir]:
+    """The resolved config and its run directory: a new one, or the one being resumed
+    (whose stored config wins, except ``steps`` and ``device``)."""
+    if not resume:
+        resolved = config.resolved()
+        get_robot(resolved.robot)
+        env_id_for(resolved.robot, discrete=get_algo(resolved.algo).discrete)
+        return resolved, RunDir.create(run_dir, resolved)
+    run = RunDir.open(run_dir)
+    run.check_matches(config.robot, config.algo)
+    if run.latest_checkpoint() is None:
+        raise ValueError(f"{run_dir} has no checkpoint yet; start it again without --resume")
+    resolved = dataclasses.replace(run.config, steps=config.steps, device=config.device)
+    resolved.validate()
+    run.write_config(resolved)
+    return resolved, run
+
+
+class Trainer:
+    """One training session of a run directory (new or resumed)."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        run_dir: Path,
+        resume: bool = False,
+        progress: Callable[[Progress], None] | None = None,
+        progress_interval_s: float = 1.0,
+    ) -> None:
+        self.config, self.run = prepare_config(config, run_dir, resume)
+        c = self.config
+        torch.set_num_threads(c.torch_threads)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+        self.robot = get_robot(c.robot)
+        self.info = get_algo(c.algo)
+        self.progress = progress
+        self.progress_interval_s = progress_interval_s
+
+        encoder = self._encoder(resume)
+        self.policy = build_policy(c, encoder=encoder, run_name=self.run.name)
+        self.agent = make_agent(c, self.policy, self.rng)
+        self.replay = ReplayBuffer(
+            c.buffer_size,
+            self.policy.encoder.feature_dim,
+            self.policy.action_dim,
+            self.info.discrete,
+        )
+        self.step = 0
+        self.episode = 0
+        self.resumes = 0
+        self.last_return = math.nan
+        self.last_eval = (math.nan, math.nan)
+        self.evaluations: list[tuple[int, float, float]] = []
+        self.elapsed_s = 0.0
+        if resume:
+            self._restore()
+        elif c.seed_replay:
+            self._seed_replay(Path(c.seed_replay))
+
+    # -- setup -----------------------------------------------------------------------------
+
+    def _encoder(self, resume: bool) -> GRUEncoder | None:
+        if not self.info.encoder.startswith("gru"):
+            return None
+        if resume or self.run.has_encoder():
+            return self.run.load_encoder()
+        if self.config.seed_replay:
+            # seeded transitions hold the other run's encodings: adopt its encoder
+            source = RunDir.open(Path(self.config.seed_replay))
+            if not source.has_encoder():
+                raise ValueError(
+                    f"{source.path} has no GRU encoder to share with a {self.config.algo} run"
+                )
+            encoder = source.load_encoder()
+        else:
+            policy = build_policy(self.config)
+            assert isinstance(policy.encoder, GRUEncoder)
+            encoder = policy.encoder
+        self.run.save_encoder(encoder)
+        return encoder
+
+    def _seed_replay(self, source_dir: Path) -> None:
+        source = RunDir.open(source_dir)
+        if source.config.robot != self.config.robot:
+            raise ValueError(
+                f"{source_dir} is a {source.config.robot} run, not {self.config.robot}"
+            )
+        if get_algo(source.config.algo).encoder != self.info.encoder:
+            raise ValueError(
+                f"{source_dir} ({source.config.algo}) stores other features than "
+                f"{self.config.algo}; seed from a run with the same encoder"
+            )
+        checkpoint = source.checkpoint_path("latest")
+        self.replay.extend_from(checkpoint / "replay")
+
+    def _restore(self) -> None:
+        folder = self.run.checkpoint_path("latest")
+        policy_state, agent_state, state = self.run.load_checkpoint(folder)
+        self.policy.load_state_dict(policy_state)
+        self.agent.load_state_dict(agent_state["agent"])
+        torch.set_rng_state(agent_state["torch_rng"])
+        self.rng.bit_generator.state = state["numpy_rng"]
+        self.replay.load(folder / "replay")
+        self.step = int(state["step"])
+        self.episode = int(state["episode"])
+        self.resumes = int(state.get("resumes", 0)) + 1
+        self.last_return = float(state["last_return"])
+        self.last_eval = (float(state["last_eval_mean"]), float(state["last_eval_std"]))
+        self.elapsed_s = float(state["elapsed_s"])
+        self.run.truncate_metrics(self.step)
+
+    def save_checkpoint(self) -> Path:
+        """Write a checkpoint of the current step (atomic; see ``RunDir``)."""
+        state = {
+            "step": self.step,
+            "episode": self.episode,
+            "resumes": self.resumes,
+            "numpy_rng": self.rng.bit_generator.state,
+            "last_return": self.last_return,
+            "last_eval_mean": self.last_eval[0],
+            "last_eval_std": self.last_eval[1],
+            "elapsed_s": self.elapsed_s,
+        }
+        agent_state = {"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()}
+        return self.run.save_checkpoint(
+            self.step, self.policy, agent_state, state, self.replay.save
+        )
+
+    # -- the loop --------------------------------------------------------------------------
+
+    def run_training(self) -> TrainResult:
+        c = self.config
+        env = make_env(c)
+        twin = c.device.startswith("twin")
+        eval_env = make_env(c) if twin else env
+        try:
+            self._loop(env, eval_env, separate_eval=twin)
+        except DeviceTimeout as error:
+            self.save_checkpoint()
+            raise TrainingStopped(
+                f"the device went silent at step {self.step} ({error}); checkpoint saved",
+                self.run.path,
+                self.step,
+            ) from error
+        except KeyboardInterrupt as error:
+            self.save_checkpoint()
+            raise TrainingStopped(
+                f"interrupted at step {self.step}; checkpoint saved", self.run.path, self.step
+            ) from error
+        finally:
+            env.close()
+            if eval_env is not env:
+                eval_env.close()
+        return TrainResult(
+            run_dir=self.run.path,
+            steps=self.step,
+            episodes=self.episode,
+            last_eval_mean=self.last_eval[0],
+            last_eval_std=self.last_eval[1],
+            evaluations=tuple(self.evaluations),
+        )
+
+    def _loop(
+        self, env: gym.Env[Any, Any], eval_env: gym.Env[Any, Any], separate_eval: bool
+    ) -> None:
+        c = self.config
+        assert c.warmup_steps is not None and c.batch_size is not None
+        assert c.update_every is not None
+        policy, encoder, agent, replay, rng = (
+            self.policy,
+            self.policy.encoder,
+            self.agent,
+            self.replay,
+            self.rng,
+        )
+        discrete = self.info.discrete
+        command_deltas = np.array([a.command_delta for a in self.robot.discrete_actions])
+        action_dim = self.robot.action_dim
+        learning_starts = max(c.warmup_steps, c.batch_size)
+
+        def encode(observation: np.ndarray, state: tuple[torch.Tensor, ...]) -> Any:
+            with torch.inference_mode():
+                x = policy.normalise(torch.from_numpy(observation).unsqueeze(0))
+                return encoder(x, state)
+
+        def start_episode() -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+            # the first session's first reset is seeded with ``seed``; a resumed session's with
+            # ``seed + step``; later resets continue the env's own generator
+            seed = None
+            if not started[0]:
+                seed = c.seed + self.step if self.resumes else c.seed
+                started[0] = True
+            observation, _ = env.reset(seed=seed)
+            feature, state = encode(observation, encoder.initial_state(1))
+            replay.start_episode(feature[0].numpy())
+            return feature, state
+
+        started = [False]
+        eval_due = False
+        feature, state = start_episode()
+        episode_return, episode_length, delta_sum = 0.0, 0, 0.0
+        previous_command: np.ndarray | float | None = None
+        episode_start_time = time.perf_counter()
+        session_start = time.perf_counter()
+        session_start_step = self.step
+        last_progress = session_start
+        elapsed_base = self.elapsed_s
+
+        while self.step < c.steps:
+            # act: random during warm-up, then the agent's exploration
+            if self.step < c.warmup_steps:
+                action: Any = (
+                    int(rng.integers(self.policy.action_dim))
+                    if discrete
+                    else rng.uniform(-1.0, 1.0, action_dim).astype(np.float32)
+                )
+            else:
+                action = agent.explore(feature, self.step)
+            if not discrete:
+                state = encoder.observe_action(state, torch.from_numpy(action).unsqueeze(0))
+
+            observation, reward, terminated, truncated, info = env.step(action)
+            feature, state = encode(observation, state)
+            episode_end = terminated or truncated
+            replay.add(action, float(reward), terminated, feature[0].numpy(), episode_end)
+            self.step += 1
+
+            command = command_deltas[action] if discrete else action
+            if previous_command is not None:
+                delta_sum += float(np.mean(np.abs(command - previous_command)))
+            previous_command = command
+            episode_return += float(reward)
+            episode_length += 1
+
+            if self.step >= learning_starts and self.step % c.update_every == 0:
+                agent.update(replay.sample(c.batch_size, rng), self.step)
+
+            if episode_end:
+                now = time.perf_counter()
+                self.episode += 1
+                self.last_return = episode_return
+                self.run.append_metrics(
+                    {
+                        "steps": self.step,
+                        "episode": self.episode,
+                        "episode_return": episode_return,
+                        "episode_length": episode_length,
+                        **agent.pop_losses(),
+                        "steps_per_s": episode_length / max(now - episode_start_time, 1e-9),
+                        "safety_trips": int(info.get("episode_safety_trips", 0)),
+                        "mean_abs_delta_action": delta_sum / max(episode_length - 1, 1),
+                        "time_s": elapsed_base + now - session_start,
+                    }
+                )
+                if eval_due:  # hardware: evaluate between episodes, on the same robot
+                    self._evaluate(eval_env, elapsed_base + now - session_start)
+                    eval_due = False
+                feature, state = start_episode()
+                episode_return, episode_length, delta_sum = 0.0, 0, 0.0
+                previous_command = None
+                episode_start_time = time.perf_counter()
+
+            if self.step % c.eval_interval == 0:
+                if separate_eval:
+                    self._evaluate(eval_env, elapsed_base + time.perf_counter() - session_start)
+                else:
+                    eval_due = True
+            if self.step % c.checkpoint_interval == 0 or self.step == c.steps:
+                self.elapsed_s = elapsed_base + time.perf_counter() - session_start
+                self.save_checkpoint()
+
+            if self.progress is not None and self.step % 50 == 0:
+                now = time.perf_counter()
+                if now - last_progress >= self.progress_interval_s or self.step == c.steps:
+                    last_progress = now
+                    rate = (self.step - session_start_step) / max(now - session_start, 1e-9)
+                    self.progress(
+                        Progress(self.step, c.steps, self.last_return, self.last_eval[0], rate)
+                    )
+        self.elapsed_s = elapsed_base + time.perf_counter() - session_start
+
+    def _evaluate(self, env: gym.Env[Any, Any], time_s: float) -> None:
+        c = self.config
+        mean, std, _ = evaluate(self.policy, env, c.eval_episodes, c.seed + EVAL_SEED_OFFSET)
+        self.last_eval = (mean, std)
+        self.evaluations.append((self.step, mean, std))
+        self.run.append_metrics(
+            {"steps": self.step, "eval_mean": mean, "eval_std": std, "time_s": time_s}
+        )
+
+
+def train(
+    config: TrainConfig,
+    run_dir: Path,
+    resume: bool = False,
+    progress: Callable[[Progress], None] | None = None,
+) -> TrainResult:
+    """Train ``config`` into ``run_dir`` (or continue it with ``resume``); see ``Trainer``."""
+    return Trainer(config, run_dir, resume=resume, progress=progress).run_training()
