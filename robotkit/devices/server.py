@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -156,14 +156,24 @@ class ServerStats:
     overruns: int = 0
     """Stream ticks the server was too late for (real time)."""
     rejected: Counter[str] = field(default_factory=Counter)
+    action_intervals_ms: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+    """Wall time between consecutive actions within an episode (the host's control period
+    as the device sees it)."""
 
     def summary(self) -> str:
         rejected = {k: v for k, v in self.rejected.items() if v}
-        return (
+        text = (
             f"{self.episodes} episodes, {self.actions} actions, {self.observations} "
             f"observations, {self.commands} commands, {self.errors_sent} errors sent, "
             f"{self.overruns} stream overruns, rejected {sum(rejected.values())} {rejected}"
         )
+        if len(self.action_intervals_ms) >= 2:
+            p50, p99 = np.percentile(self.action_intervals_ms, [50, 99])
+            text += (
+                f"; action intervals p50 {p50:.2f} ms, p99 {p99:.2f} ms, "
+                f"max {max(self.action_intervals_ms):.2f} ms"
+            )
+        return text
 
 
 class DeviceServer:
@@ -195,6 +205,7 @@ class DeviceServer:
         self._streaming = False
         self._episode = False
         self._last_safety = 0
+        self._last_action_at: float | None = None
         self._stop = threading.Event()
         self._anchor = time.perf_counter()
 
@@ -282,6 +293,10 @@ class DeviceServer:
             self.twin.discrete = isinstance(action, int)  # a board takes either form
         self.stats.actions += 1
         self._ack_seq = packet.header.seq
+        arrived = time.perf_counter()
+        if self._last_action_at is not None:
+            self.stats.action_intervals_ms.append((arrived - self._last_action_at) * 1e3)
+        self._last_action_at = arrived
         if self._driver is None:
             self._publish(self.twin.step(action))
         else:
@@ -300,6 +315,7 @@ class DeviceServer:
             self._last_safety = 0
             reading = self._driver.reset(body.seed) if self._driver else self.twin.reset(body.seed)
             self._episode = True
+            self._last_action_at = None
             self.stats.episodes += 1
             self._ack(packet)
             self._publish(reading)

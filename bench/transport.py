@@ -1,0 +1,188 @@
+"""Transport bench: action → acknowledging observation round trip, and the control rate held.
+
+Starts its own mosquitto (loopback, free port, TCP_NODELAY) unless --broker is given, and
+serves the pendulum twin with ``robotkit sim-device`` in a separate process (so server and
+host do not share a GIL). Prints:
+
+1. round trip p50/p99 from sending an action to receiving the observation that acknowledges
+   it, lockstep twin, over MQTT (QoS 0) and over a pty; and PING round trips (QoS 1
+   command, QoS 1 event) to show TCP_NODELAY at work;
+2. real-time mode: for a ladder of control rates, missed deadlines over --seconds each; the
+   highest rate held with no missed deadline (and with at most 0.1 %).
+
+Reference (issue #5, this machine class): paho + mosquitto on loopback QoS 0 about 0.35 ms
+p50, 1 ms p99; QoS 1 about 88 ms without TCP_NODELAY, under 1 ms with it.
+Targets: lockstep MQTT round trip p99 ≤ 2 ms; 50 Hz held for 60 s with ≤ 0.1 % missed.
+
+    python bench/transport.py                 # short: 5 s per rate
+    python bench/transport.py --seconds 60    # the issue's 60 s per rate
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from robotkit.devices import make_device
+from robotkit.devices.remote import RemoteDevice
+from robotkit.robots.pendulum import PENDULUM
+
+
+@contextlib.contextmanager
+def mosquitto() -> Iterator[str]:
+    binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    with tempfile.TemporaryDirectory() as directory:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        config = Path(directory) / "mosquitto.conf"
+        lines = [f"listener {port} 127.0.0.1", "allow_anonymous true", "set_tcp_nodelay true"]
+        if os.geteuid() == 0:
+            lines.append("user root")
+        config.write_text("\n".join(lines) + "\n")
+        process = subprocess.Popen(
+            [binary, "-c", str(config)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        try:
+            for _ in range(200):
+                with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port)):
+                    break
+                time.sleep(0.02)
+            yield f"mqtt://127.0.0.1:{port}"
+        finally:
+            os.kill(process.pid, signal.SIGTERM)
+            process.wait()
+
+
+@contextlib.contextmanager
+def sim_device(*args: str) -> Iterator[subprocess.Popen[str]]:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "robotkit", "sim-device", "pendulum", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            os.kill(process.pid, signal.SIGTERM)
+        process.communicate(timeout=10)
+
+
+def connect(url: str) -> RemoteDevice:
+    for _ in range(100):
+        try:
+            device = make_device(PENDULUM, url)
+            assert isinstance(device, RemoteDevice)
+            return device
+        except Exception:  # the server is still starting
+            time.sleep(0.2)
+    raise RuntimeError(f"no device at {url}")
+
+
+def percentiles(values: list[float]) -> str:
+    p50, p99 = np.percentile(values, [50, 99])
+    return f"p50 {p50:6.3f} ms  p99 {p99:6.3f} ms  max {max(values):6.2f} ms  (n={len(values)})"
+
+
+def round_trips(device: RemoteDevice, steps: int) -> list[float]:
+    device.reset(seed=0)
+    latencies = []
+    action = np.zeros(1, np.float32)
+    for step in range(steps):
+        if step and step % PENDULUM.max_episode_steps == 0:
+            device.reset()
+        latencies.append(device.step(action).timing["latency_ms"])
+    return latencies[20:]  # warm-up
+
+
+def pings(device: RemoteDevice, count: int) -> list[float]:
+    return [device.ping() * 1e3 for _ in range(count)]
+
+
+def rate_ladder(base: str, rates: list[float], seconds: float, stream_ms: float) -> None:
+    best_clean, best_tolerant = None, None
+    for rate in rates:
+        period = 1.0 / rate
+        query = f"?period={period}&timeout=1&stream_period={stream_ms / 1e3}&servo_stop_ms=0"
+        device = connect(base + query)
+        try:
+            steps = int(seconds * rate)
+            device.reset(seed=0)
+            latencies, periods = [], []
+            for _ in range(steps):
+                timing = device.step(np.zeros(1, np.float32)).timing
+                latencies.append(timing["latency_ms"])
+                if timing["period_ms"]:
+                    periods.append(timing["period_ms"])
+            missed = device.missed_deadlines
+            dropped = device.dropped_frames
+        finally:
+            device.close()
+        share = missed / steps
+        jitter = np.percentile(np.abs(np.array(periods) - period * 1e3), 99)
+        print(
+            f"  {rate:6.1f} Hz  {steps:6d} steps  missed {missed:4d} ({share:.3%})  dropped "
+            f"{dropped:3d}  ack latency p50 {np.median(latencies):.2f} ms p99 "
+            f"{np.percentile(latencies, 99):.2f} ms  period error p99 {jitter:.3f} ms"
+        )
+        if missed == 0:
+            best_clean = rate
+        if share <= 0.001:
+            best_tolerant = rate
+    print(
+        f"  highest rate with no missed deadline: {best_clean} Hz; with ≤0.1 %: {best_tolerant} Hz"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--broker", help="mqtt://host:port of a broker (default: start one)")
+    parser.add_argument("--steps", type=int, default=2000, help="lockstep round trips")
+    parser.add_argument("--seconds", type=float, default=5.0, help="per rate, real-time mode")
+    parser.add_argument("--rates", default="16.67,50,100,200", help="control rates in Hz")
+    parser.add_argument("--stream-ms", type=float, default=2.0, help="real-time stream period")
+    args = parser.parse_args()
+    rates = [float(r) for r in args.rates.split(",")]
+    with contextlib.ExitStack() as stack:
+        broker = args.broker or stack.enter_context(mosquitto())
+        url = f"{broker}/bench-pendulum"
+        print("lockstep round trip, action -> acknowledging observation (includes one twin step)")
+        with sim_device("--mqtt", url, "--lockstep"):
+            device = connect(url + "?period=0&timeout=2")
+            try:
+                print(f"  MQTT QoS 0     {percentiles(round_trips(device, args.steps))}")
+                print(f"  MQTT PING QoS1 {percentiles(pings(device, 300))}")
+            finally:
+                device.close()
+        with sim_device("--serial", "--lockstep") as process:
+            assert process.stdout is not None
+            path = process.stdout.readline().split(": ", 1)[1].strip()
+            device = connect(f"serial://{path}?period=0&timeout=2")
+            try:
+                print(f"  pty            {percentiles(round_trips(device, args.steps))}")
+                print(f"  pty PING       {percentiles(pings(device, 300))}")
+            finally:
+                device.close()
+        print(
+            f"real time over MQTT ({args.seconds:g} s per rate, stream every {args.stream_ms} ms)"
+        )
+        with sim_device("--mqtt", url, "--stream-period", str(args.stream_ms / 1e3)):
+            rate_ladder(url, rates, args.seconds, args.stream_ms)
+
+
+if __name__ == "__main__":
+    main()
