@@ -10,6 +10,7 @@ shank_length = 70;        // knee axis to foot centre       (robot.xml: shank fr
 foot_radius = 12;         // rubber foot                    (robot.xml: foot size 0.012)
 hip_x = 75;               // hip axes at (±hip_x, ±hip_y)   (robot.xml: thigh pos)
 hip_y = 75;
+hip_servo_y = 60;         // hip servo body centres          (robot.xml: *_hip_servo pos)
 torso = [200, 110, 50];   // envelope of frame + battery    (robot.xml: torso size ×2)
 
 // -- MG996R-class servo (datasheet outline) --------------------------------------------
@@ -29,10 +30,12 @@ module servo_pocket() {
 }
 
 module torso_plate() {
+  // wider than the torso box where the hip servos sit, so their pockets have a wall outside
+  plate_width = 2 * (hip_servo_y + servo_body[1] / 2 + wall);
   difference() {
-    translate([0, 0, wall / 2]) cube([torso[0], torso[1], wall], center = true);
+    translate([0, 0, wall / 2]) cube([torso[0], plate_width, wall], center = true);
     for (sx = [-1, 1], sy = [-1, 1])
-      translate([sx * hip_x, sy * (torso[1] / 2 - servo_body[1] / 2), 0]) servo_pocket();
+      translate([sx * hip_x, sy * hip_servo_y, 0]) servo_pocket();
     // battery strap slots
     for (sx = [-1, 1]) translate([sx * 25, 0, 0]) cube([4, 30, 100], center = true);
   }
