@@ -225,3 +225,42 @@ def test_imu_drift_knob_turns_the_reported_yaw() -> None:
         obs, *_ = ideal.step(np.zeros(8, dtype=np.float32))
     assert abs(float(obs[8])) < 1e-3
     ideal.close()
+
+
+def test_env_over_a_pty_matches_the_local_twin() -> None:
+    from robotkit.devices.server import DeviceServer, ServerThread
+    from robotkit.devices.transports.serial import PtyEndpoint
+    from robotkit.devices.twin import make_twin
+
+    endpoint = PtyEndpoint()
+    twin = make_twin(QUADRUPED, "twin", discrete=False)
+    server = DeviceServer(twin, endpoint.transport(), lockstep=True)
+    with ServerThread(server):
+        remote = make(device=f"serial://{endpoint.path}?period=0&timeout=2")
+        local = make()
+        try:
+            np.testing.assert_array_equal(remote.reset(seed=4)[0], local.reset(seed=4)[0])
+            rng = np.random.default_rng(0)
+            for _ in range(10):
+                action = rng.uniform(-0.5, 0.5, 8).astype(np.float32)
+                obs_remote, reward_remote, *_ = remote.step(action)
+                obs_local, reward_local, *_ = local.step(action)
+                np.testing.assert_array_equal(obs_remote, obs_local)
+                assert reward_remote == pytest.approx(reward_local)
+        finally:
+            remote.close()
+            local.close()
+
+
+def test_real_time_api_applies_on_arrival_and_samples_on_demand() -> None:
+    twin = QuadrupedTwin(realism=TwinRealism.ideal())
+    first = twin.reset(seed=0)
+    twin.apply(np.full(8, 0.5, dtype=np.float32))
+    start = twin.now_us()
+    twin.advance(0.0125)  # 2.5 physics steps: 2 now, half a step owed
+    twin.advance(0.0125)
+    reading = twin.sample()
+    assert twin.now_us() - start == 25_000
+    assert reading.ack_seq == first.seq
+    assert reading.observation[0] > first.observation[0]  # the hips started moving forward
+    twin.close()

@@ -80,6 +80,7 @@ class QuadrupedTwin:
         self._episode_start_s = 0.0
         self._seq = 0
         self._ack_seq = -1
+        self._owed_s = 0.0
         self._started = False
 
     # -- physics getters (dm_control style: names, not indices) ---------------------------
@@ -180,6 +181,7 @@ class QuadrupedTwin:
             self._started = True
         self._drift_sign = 1.0 if self._rng.random() < 0.5 else -1.0
         self._episode_start_s = self.plant.data.time
+        self._owed_s = 0.0
         self._drive(self.mcu.stop_servos(), limp=False)
         for _ in range(round(SERVO_STOP_S / QUADRUPED.control_period_s) - 1):
             self._tick_after(self._substeps)
@@ -202,20 +204,38 @@ class QuadrupedTwin:
         self._ack_seq = -1
 
     def step(self, action: Action) -> Reading:
-        values = np.asarray(action, dtype=np.float64).reshape(-1)
         latency = self.realism.action_latency_s
         if self.realism.action_jitter_s:
             jitter = self.realism.action_jitter_s
             latency += self._rng.uniform(-jitter, jitter)
         latency_steps = self._steps_for(latency)
         self.plant.step(latency_steps)
-        set_points = self.mcu.on_action(values.tolist(), self.now_us())
-        self.plant.data.ctrl[self._actuators] = set_points
-        self._ack_seq = self._seq
+        self.apply(action)
         sample_steps = max(0, self._substeps - latency_steps - self._delay_steps)
         reading = self._tick_after(sample_steps)
         self.plant.step(self._substeps - latency_steps - sample_steps)
         return reading
+
+    # -- real time (``robotkit sim-device`` without --lockstep) -----------------------------
+    def apply(self, action: Action) -> None:
+        """Hand an action to the MCU now: it filters, maps and clamps it and the servos
+        take the new set points at once (what the board does when an action arrives)."""
+        values = np.asarray(action, dtype=np.float64).reshape(-1)
+        set_points = self.mcu.on_action(values.tolist(), self.now_us())
+        self.plant.data.ctrl[self._actuators] = set_points
+        self._ack_seq = self._seq
+
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass (whole physics steps; the rest is owed)."""
+        self._owed_s += seconds
+        steps = math.floor(self._owed_s / self.plant.timestep_s)
+        if steps > 0:
+            self.plant.step(steps)
+            self._owed_s -= steps * self.plant.timestep_s
+
+    def sample(self) -> Reading:
+        """A stream tick now: the MCU samples, derives and runs its safety loop."""
+        return self._tick()
 
     def render(self) -> np.ndarray:
         return self.plant.render(camera=self.camera)
