@@ -118,7 +118,8 @@ class GRUEncoder(nn.Module):
         self.state_names: tuple[str, ...] = (
             ("hidden", "previous_action") if spec.with_action else ("hidden",)
         )
-        self.gru = nn.GRU(spec.input_dim, spec.hidden, spec.layers, bias=False)
+        with torch.random.fork_rng(devices=[]):  # nn.GRU's own init draws from the global RNG
+            self.gru = nn.GRU(spec.input_dim, spec.hidden, spec.layers, bias=False)
         self._initialise()
         self.requires_grad_(False)
 

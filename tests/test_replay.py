@@ -1,0 +1,123 @@
+"""The replay buffer stores every feature row once and rebuilds next features from rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from robotkit.train.replay import ReplayBuffer  # noqa: E402
+
+
+def fill(buffer: ReplayBuffer, episodes: list[int], start: float = 0.0) -> list[tuple]:
+    """Episodes of the given lengths; feature of step t of episode e = [value, value];
+    returns the transitions (feature, action, reward, terminated, next_feature)."""
+    transitions = []
+    value = start
+    for episode, length in enumerate(episodes):
+        feature = np.full(2, value, np.float32)
+        buffer.start_episode(feature)
+        for t in range(length):
+            value += 1.0
+            next_feature = np.full(2, value, np.float32)
+            terminated = episode % 2 == 1 and t == length - 1
+            action = np.array([value / 100], np.float32)
+            buffer.add(action, -value, terminated, next_feature, t == length - 1)
+            transitions.append((feature[0], action[0], -value, terminated, next_feature[0]))
+            feature = next_feature
+        value += 1000.0  # a new episode starts elsewhere
+    return transitions
+
+
+def as_set(batch) -> set[tuple]:
+    return {
+        (float(f[0]), round(float(a[0]), 5), float(r[0]), bool(d[0]), float(n[0]))
+        for f, a, r, n, d in zip(*batch, strict=True)
+    }
+
+
+def test_sampled_transitions_are_exactly_the_stored_ones() -> None:
+    buffer = ReplayBuffer(100, feature_dim=2, action_dim=1)
+    transitions = fill(buffer, [5, 3, 7])
+    assert len(buffer) == 15 == buffer.transitions
+    # one row per step plus one observation-only row per finished episode
+    assert buffer.size == 15 + 3
+    expected = {(f, round(float(a), 5), r, d, n) for f, a, r, d, n in transitions}
+    batch = buffer.sample(2000, np.random.default_rng(0))
+    assert as_set(batch) == expected
+
+
+def test_the_pending_row_is_never_sampled() -> None:
+    buffer = ReplayBuffer(50, feature_dim=2, action_dim=1)
+    buffer.start_episode(np.zeros(2, np.float32))
+    buffer.add(np.zeros(1, np.float32), 0.0, False, np.ones(2, np.float32), False)
+    batch = buffer.sample(100, np.random.default_rng(1))
+    assert set(batch.features[:, 0].tolist()) == {0.0}
+    assert set(batch.next_features[:, 0].tolist()) == {1.0}
+
+
+def test_wrapping_keeps_next_features_right() -> None:
+    buffer = ReplayBuffer(16, feature_dim=2, action_dim=1)
+    transitions = fill(buffer, [6, 4, 9, 5, 7])
+    batch = buffer.sample(4000, np.random.default_rng(2))
+    everything = {(f, round(float(a), 5), r, d, n) for f, a, r, d, n in transitions}
+    sampled = as_set(batch)
+    assert sampled <= everything
+    # the newest transitions survive the wrap
+    assert (
+        transitions[-1][0],
+        round(float(transitions[-1][1]), 5),
+        *transitions[-1][2:],
+    ) in sampled
+    assert len(buffer) <= 15
+
+
+def test_save_and_load_round_trip(tmp_path) -> None:
+    buffer = ReplayBuffer(40, feature_dim=2, action_dim=1)
+    fill(buffer, [10, 12, 30])
+    buffer.save(tmp_path)
+    restored = ReplayBuffer(40, feature_dim=2, action_dim=1)
+    restored.load(tmp_path)
+    for name in ("features", "actions", "rewards", "terminated", "valid"):
+        np.testing.assert_array_equal(getattr(restored, name), getattr(buffer, name))
+    assert (restored.position, restored.size, restored.transitions) == (
+        buffer.position,
+        buffer.size,
+        buffer.transitions,
+    )
+    with pytest.raises(ValueError, match="wide features"):
+        ReplayBuffer(40, feature_dim=3, action_dim=1).load(tmp_path)
+
+
+def test_extend_from_another_replay(tmp_path) -> None:
+    source = ReplayBuffer(30, feature_dim=2, action_dim=1)
+    transitions = fill(source, [5, 8, 12, 9])  # wraps
+    source.save(tmp_path)
+    target = ReplayBuffer(100, feature_dim=2, action_dim=1)
+    added = target.extend_from(tmp_path)
+    assert added == len(source)
+    assert len(target) == added
+    assert as_set(target.sample(3000, np.random.default_rng(3))) == as_set(
+        source.sample(3000, np.random.default_rng(3))
+    )
+    everything = {(f, round(float(a), 5), r, d, n) for f, a, r, d, n in transitions}
+    assert as_set(target.sample(3000, np.random.default_rng(4))) <= everything
+
+
+def test_discrete_actions_come_back_as_indices() -> None:
+    buffer = ReplayBuffer(20, feature_dim=2, action_dim=5, discrete=True)
+    buffer.start_episode(np.zeros(2, np.float32))
+    buffer.add(3, 1.0, False, np.ones(2, np.float32), True)
+    batch = buffer.sample(4, np.random.default_rng(0))
+    assert batch.actions.dtype == torch.int64
+    assert batch.actions.shape == (4, 1)
+    assert batch.actions.flatten().tolist() == [3, 3, 3, 3]
+
+
+def test_a_million_pendulum_transitions_fit_in_600_mb() -> None:
+    # np.zeros reserves pages lazily: this allocates address space, not memory
+    buffer = ReplayBuffer(1_000_000, feature_dim=6 + 128, action_dim=1)
+    megabytes = buffer.nbytes / 1e6
+    print(f"1M pendulum transitions, 6 + 128 floats per feature: {megabytes:.0f} MB")
+    assert megabytes <= 600

@@ -1,0 +1,248 @@
+"""The training loop, run directories, checkpoints and the CLI, on tiny budgets."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from click.testing import CliRunner  # noqa: E402
+
+from robotkit.agents.encoder import GRUEncoder  # noqa: E402
+from robotkit.agents.policy import load_policy  # noqa: E402
+from robotkit.agents.registry import ALGORITHMS  # noqa: E402
+from robotkit.cli import main  # noqa: E402
+from robotkit.train import loop  # noqa: E402
+from robotkit.train.config import TrainConfig  # noqa: E402
+from robotkit.train.replay import ReplayBuffer  # noqa: E402
+from robotkit.train.rundir import METRIC_FIELDS, RunDir  # noqa: E402
+
+
+def tiny(algo: str, **changes: object) -> TrainConfig:
+    base = TrainConfig(
+        algo=algo,
+        steps=300,
+        warmup_steps=100,
+        batch_size=32,
+        hidden=(32, 32),
+        eval_interval=150,
+        eval_episodes=1,
+        checkpoint_interval=150,
+        buffer_size=2_000,
+        target_update_interval=50,
+    )
+    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One tiny run of every algorithm (shared by the tests below)."""
+    root = tmp_path_factory.mktemp("runs")
+    runs = {}
+    for algo in ALGORITHMS:
+        result = loop.train(tiny(algo), root / algo)
+        assert result.steps == 300
+        runs[algo] = root / algo
+    return runs
+
+
+@pytest.mark.parametrize("algo", list(ALGORITHMS))
+def test_every_algorithm_trains_a_tiny_budget(trained: dict[str, Path], algo: str) -> None:
+    run = RunDir.open(trained[algo])
+    assert run.config.algo == algo
+    rows = run.read_metrics()
+    evals = [r for r in rows if not math.isnan(r["eval_mean"])]
+    assert [r["steps"] for r in evals] == [150, 300]
+    assert all(math.isfinite(r["eval_mean"]) for r in evals)
+    header = run.metrics_path.read_text().splitlines()[0].split(",")
+    assert tuple(header) == METRIC_FIELDS
+    checkpoint = run.checkpoint_path("latest")
+    assert checkpoint.name == "step_000000300"
+    state = json.loads((checkpoint / "state.json").read_text())
+    assert state["step"] == 300
+    policy = load_policy(trained[algo])
+    assert policy.algo == algo
+    out = policy(torch.zeros(1, 6), *policy.initial_state(1))
+    assert out[0].shape == (1, policy.action_dim)
+    assert policy.metadata()["run_dir"] == algo
+
+
+@pytest.mark.parametrize("algo", ["r-td3", "ra-td3", "r-dqn"])
+def test_encoder_is_unchanged_by_training(trained: dict[str, Path], algo: str) -> None:
+    run = RunDir.open(trained[algo])
+    artefact = json.loads((run.path / "encoder.json").read_text())
+    fresh = GRUEncoder.load(run.path)
+    assert fresh.content_hash() == artefact["sha256"]
+    # the encoder that acted after 300 steps of training is the saved one
+    policy = load_policy(run.path)
+    assert isinstance(policy.encoder, GRUEncoder)
+    assert policy.encoder.content_hash() == artefact["sha256"]
+    assert policy.metadata()["encoder_hash"] == artefact["sha256"]
+    # and it is the GRU a fresh run with the same seed would build
+    from robotkit.agents.policy import build_encoder
+    from robotkit.robots import get_robot
+
+    rebuilt = build_encoder(run.config, get_robot("pendulum"))
+    assert isinstance(rebuilt, GRUEncoder)
+    assert rebuilt.content_hash() == artefact["sha256"]
+
+
+@pytest.mark.parametrize("algo", ["r-td3", "ra-td3", "stack-td3"])
+def test_cached_features_equal_features_recomputed_from_the_episode(
+    trained: dict[str, Path], algo: str
+) -> None:
+    run = RunDir.open(trained[algo])
+    policy = load_policy(run.path)
+    replay = ReplayBuffer(run.config.buffer_size, policy.encoder.feature_dim, policy.action_dim)
+    replay.load(run.checkpoint_path() / "replay")
+    # 300 steps < one 500-step episode: rows 0..300 are one episode, row 300 pending
+    assert replay.size == 301 and replay.valid[:300].all() and not replay.valid[300]
+    # the normalised observation: first in a GRU feature, last (newest) in a stack
+    columns = slice(-6, None) if algo == "stack-td3" else slice(0, 6)
+    observations = torch.from_numpy(replay.features[:301, columns].copy())
+    actions = torch.from_numpy(replay.actions[:301].copy())
+    state = policy.encoder.initial_state(1)
+    for t in range(301):
+        if t:
+            state = policy.encoder.observe_action(state, actions[t - 1 : t])
+        with torch.inference_mode():
+            feature, state = policy.encoder(observations[t : t + 1], state)
+        assert torch.equal(feature[0], torch.from_numpy(replay.features[t])), f"row {t}"
+
+
+def test_device_timeout_saves_a_checkpoint_and_says_how_to_resume(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from robotkit.devices import DeviceTimeout
+
+    real_make_env = loop.make_env
+
+    class Flaky:
+        def __init__(self, env):  # type: ignore[no-untyped-def]
+            self.env, self.steps = env, 0
+
+        def __getattr__(self, name):  # type: ignore[no-untyped-def]
+            return getattr(self.env, name)
+
+        def step(self, action):  # type: ignore[no-untyped-def]
+            self.steps += 1
+            if self.steps == 123:
+                raise DeviceTimeout("no observation for 0.5 s")
+            return self.env.step(action)
+
+    monkeypatch.setattr(loop, "make_env", lambda config: Flaky(real_make_env(config)))
+    result = CliRunner().invoke(
+        main,
+        [
+            "train", "pendulum", "--algo", "td3", "--steps", "300", "--warmup-steps", "100",
+            "--batch-size", "32", "--hidden", "32,32", "--eval-interval", "1000",
+            "--run-dir", str(tmp_path / "run"), "--quiet",
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 1
+    message = result.output.strip()
+    assert len(message.splitlines()) == 1
+    assert "went silent at step 122" in message
+    assert f"--run-dir {tmp_path / 'run'} --resume" in message
+    assert RunDir.open(tmp_path / "run").checkpoint_path().name == "step_000000122"
+
+    monkeypatch.setattr(loop, "make_env", real_make_env)
+    resumed = CliRunner().invoke(
+        main,
+        ["train", "pendulum", "--run-dir", str(tmp_path / "run"), "--resume", "--quiet"],
+    )
+    assert resumed.exit_code == 0, resumed.output
+    assert "300 steps" in resumed.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algo", "r-dqn", "--discrete"], None),
+        (["--discrete", "--algo", "td3"], "td3 needs continuous actions"),
+        (["--batch-size", "0"], "Invalid value for '--batch-size'"),
+        (["--hidden", "256,x"], "expected comma-separated widths"),
+        (["--algo", "ppo"], "Invalid value for '--algo'"),
+        (["--resume"], "--resume needs --run-dir"),
+    ],
+)
+def test_cli_option_errors(tmp_path: Path, args: list[str], message: str | None) -> None:
+    if message is None:  # a valid combination: prove it starts, with a one-step budget
+        args = [*args, "--steps", "1", "--warmup-steps", "1", "--eval-interval", "5"]
+    run_dir = [] if "--resume" in args else ["--run-dir", str(tmp_path / "r")]
+    result = CliRunner().invoke(main, ["train", "pendulum", *args, *run_dir, "--quiet"])
+    if message is None:
+        assert result.exit_code == 0, result.output
+        assert RunDir.open(tmp_path / "r").config.algo == "r-dqn"
+        return
+    assert result.exit_code != 0
+    assert message in result.output
+    assert "Traceback" not in result.output
+
+
+def test_run_directory_errors(trained: dict[str, Path], tmp_path: Path) -> None:
+    runner = CliRunner()
+    other = runner.invoke(
+        main, ["train", "pendulum", "--algo", "td3", "--run-dir", str(trained["sac"]), "--resume"]
+    )
+    assert other.exit_code == 1
+    assert "is a pendulum sac run, not pendulum td3" in other.output
+    assert len(other.output.strip().splitlines()) == 1
+    taken = runner.invoke(
+        main, ["train", "pendulum", "--algo", "sac", "--run-dir", str(trained["sac"]), "--quiet"]
+    )
+    assert "already holds a run" in taken.output
+    (tmp_path / "junk").mkdir()
+    notrun = runner.invoke(
+        main, ["train", "pendulum", "--run-dir", str(tmp_path / "junk"), "--resume"]
+    )
+    assert "is not a robotkit run directory" in notrun.output
+    changed = runner.invoke(
+        main, ["train", "pendulum", "--run-dir", str(trained["sac"]), "--resume", "--stack-k", "3"]
+    )
+    assert "cannot change on --resume" in changed.output
+    with pytest.raises(ValueError, match="not a robotkit run directory"):
+        load_policy(tmp_path / "junk")
+
+
+def test_plot_draws_several_runs(trained: dict[str, Path], tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "curves.png"
+    result = CliRunner().invoke(
+        main, ["plot", str(trained["td3"]), str(trained["r-td3"]), "-o", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = CliRunner().invoke(main, ["plot", str(tmp_path), "-o", str(out)])
+    assert bad.exit_code == 1 and "not a robotkit run directory" in bad.output
+
+
+def test_seed_replay_starts_from_another_runs_transitions(
+    trained: dict[str, Path], tmp_path: Path
+) -> None:
+    config = tiny("r-td3", steps=20, warmup_steps=0, seed=7, seed_replay=str(trained["r-td3"]))
+    trainer = loop.Trainer(config, tmp_path / "seeded")
+    assert trainer.replay.transitions == 300
+    source_hash = GRUEncoder.load(trained["r-td3"]).content_hash()
+    assert GRUEncoder.load(tmp_path / "seeded").content_hash() == source_hash
+    with pytest.raises(ValueError, match="stores other features"):
+        loop.Trainer(tiny("td3", seed_replay=str(trained["r-td3"])), tmp_path / "other")
+
+
+def test_evaluation_is_deterministic_and_separately_seeded(trained: dict[str, Path]) -> None:
+    policy = load_policy(trained["td3"])
+    config = RunDir.open(trained["td3"]).config
+    env = loop.make_env(config)
+    try:
+        a = loop.evaluate(policy, env, 2, seed=5)
+        b = loop.evaluate(policy, env, 2, seed=5)
+    finally:
+        env.close()
+    assert a[2] == b[2]
+    assert np.isfinite(a[0])
