@@ -66,7 +66,7 @@ def test_policy(run_dir: Path, seed: int, episodes: int) -> dict[str, Any]:
         obs, _ = env.reset(seed=seed + TEST_SEED_OFFSET if episode == 0 else None)
         state = policy.initial_state(1)
         previous: np.ndarray | None = None
-        total, done, info = 0.0, False, {}
+        total, done, info = 0.0, False, dict[str, Any]()
         while not done:
             with torch.inference_mode():
                 out, *state_list = policy(torch.from_numpy(obs).unsqueeze(0), *state)

@@ -11,6 +11,7 @@ distance (this is the kind of gait R-TD3 has to discover on its own).
 
 import argparse
 import math
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -48,12 +49,13 @@ def main() -> None:
     for name, (period, hip, knee, lead) in gaits.items():
         env = gym.make("robotkit/Quadruped-v0", render_mode="rgb_array" if args.gif else None)
         env.reset(seed=0)
-        frames, total, info = [], 0.0, {}
+        frames: list[np.ndarray] = []
+        total, info = 0.0, dict[str, Any]()
         for step in range(500):
             _, reward, terminated, truncated, info = env.step(trot(step, period, hip, knee, lead))
             total += float(reward)
             if args.gif and name == "trot" and step % 2 == 0:
-                frames.append(env.render())
+                frames.append(env.render())  # type: ignore[arg-type]
             if terminated or truncated:
                 break
         print(

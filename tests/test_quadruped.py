@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -20,7 +21,7 @@ from robotkit.robots.quadruped import QUADRUPED, REWARDS, SERVO_HOME_RAD, SERVO_
 ENV_ID = "robotkit/Quadruped-v0"
 
 
-def make(**options: object) -> gym.Env:  # type: ignore[type-arg]
+def make(**options: Any) -> gym.Env:  # type: ignore[type-arg]
     return gym.make(ENV_ID, **options)
 
 
@@ -154,7 +155,8 @@ def test_passes_gymnasium_env_checker() -> None:
     check_env(env.unwrapped, skip_render_check=True)
     env.reset(seed=0)
     frame = env.render()
-    assert frame is not None and frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    assert isinstance(frame, np.ndarray)
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
     env.close()
 
 
