@@ -27,7 +27,11 @@ def free_port() -> int:
 class Mosquitto:
     """One broker process. ``users`` ({name: password}): password file, no anonymous login."""
 
-    def __init__(self, directory: Path, users: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, directory: Path, users: dict[str, str] | None = None, tls: bool = False
+    ) -> None:
+        """``tls``: the listener speaks TLS with a fresh self-signed certificate for
+        127.0.0.1, whose path is :attr:`ca_file`."""
         if MOSQUITTO is None:
             raise RuntimeError("mosquitto is not installed (Debian package mosquitto)")
         self.directory = directory
@@ -54,6 +58,19 @@ class Mosquitto:
             lines += ["allow_anonymous false", f"password_file {password_file}"]
         else:
             lines.append("allow_anonymous true")
+        self.tls = tls
+        self.ca_file = directory / "cert.pem"
+        if tls:
+            key = directory / "key.pem"
+            subprocess.run(
+                ["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt",
+                 "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", str(key), "-out",
+                 str(self.ca_file), "-days", "2", "-subj", "/CN=127.0.0.1",
+                 "-addext", "subjectAltName=IP:127.0.0.1"],
+                check=True,
+                capture_output=True,
+            )  # fmt: skip
+            lines += [f"cafile {self.ca_file}", f"certfile {self.ca_file}", f"keyfile {key}"]
         self.config = directory / "mosquitto.conf"
         self.config.write_text("\n".join(lines) + "\n")
         self.process: subprocess.Popen[bytes] | None = None
@@ -84,7 +101,8 @@ class Mosquitto:
 
     def url(self, robot_id: str = "pendulum-01", credentials: str = "", query: str = "") -> str:
         auth = f"{credentials}@" if credentials else ""
-        return f"mqtt://{auth}127.0.0.1:{self.port}/{robot_id}" + (f"?{query}" if query else "")
+        scheme = "mqtts" if self.tls else "mqtt"
+        return f"{scheme}://{auth}127.0.0.1:{self.port}/{robot_id}" + (f"?{query}" if query else "")
 
     def kill(self) -> None:
         """SIGKILL by PID: the broker vanishes as a crashed or unplugged one does."""

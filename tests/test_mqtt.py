@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -204,3 +205,20 @@ def test_bad_urls_are_clear() -> None:
     address = MqttAddress.parse("mqtts://u%40x:p%3Aw@broker.local/pendulum-02?ca=/tmp/ca.pem")
     assert (address.username, address.password, address.port) == ("u@x", "p:w", 8883)
     assert address.tls and address.ca_file == "/tmp/ca.pem"
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for a test certificate")
+def test_tls_with_a_ca_file_and_without(tmp_path: Path) -> None:
+    broker = Mosquitto(tmp_path, tls=True).start()
+    try:
+        with pytest.raises(DeviceError, match=r"cannot reach the MQTT broker.*certificate"):
+            make_device(PENDULUM, broker.url(query="command_timeout=0.5"))
+        with serve(broker.url(query=f"ca={broker.ca_file}")):
+            device = make_device(PENDULUM, broker.url(query=f"ca={broker.ca_file}&{FAST}"))
+            try:
+                device.reset(seed=0)
+                assert device.step(np.zeros(1, np.float32)).ack_seq == 1
+            finally:
+                device.close()
+    finally:
+        broker.stop()

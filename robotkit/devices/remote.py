@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 from urllib.parse import parse_qs, urlparse
 
 import numpy as np
@@ -242,7 +242,7 @@ class RemoteDevice:
             pass
         self._streaming = False
 
-    def _fail(self, message: str) -> None:
+    def _fail(self, message: str) -> NoReturn:
         self.safe_stop()
         raise DeviceTimeout(message)
 

@@ -70,7 +70,8 @@ class Header:
 class Body(Protocol):
     """A typed payload: knows its message id and its bytes."""
 
-    message_id: ClassVar[MessageId]
+    @property
+    def message_id(self) -> MessageId: ...
 
     def pack(self) -> bytes: ...
 

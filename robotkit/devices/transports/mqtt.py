@@ -83,6 +83,30 @@ class MqttAddress:
         return f"{scheme}://{self.host}:{self.port}/{self.robot_id}"
 
 
+def _tls_context(address: MqttAddress) -> ssl.SSLContext:
+    try:
+        context = ssl.create_default_context(cafile=address.ca_file)
+    except (OSError, ssl.SSLError) as error:
+        raise DeviceError(f"cannot load the CA file {address.ca_file}: {error}") from None
+    if address.insecure:
+        context.check_hostname = False
+        context.verify_mode = ssl.CERT_NONE
+    return context
+
+
+def _probe_tls(address: MqttAddress, context: ssl.SSLContext, timeout_s: float) -> None:
+    """Shake hands once before paho does: paho leaks its socket when the handshake fails,
+    and this gives the certificate problem in words."""
+    try:
+        with (
+            socket.create_connection((address.host, address.port), timeout=timeout_s) as raw,
+            context.wrap_socket(raw, server_hostname=address.host),
+        ):
+            pass
+    except (OSError, ssl.SSLError) as error:
+        raise DeviceError(f"cannot reach the MQTT broker at {address}: {error}") from None
+
+
 class MqttTransport:
     """One MQTT client: the host's end (subscribes obs, event) or a device's (action, cmd)."""
 
@@ -121,7 +145,9 @@ class MqttTransport:
         if address.username:
             client.username_pw_set(address.username, address.password)
         if address.tls:
-            client.tls_set(ca_certs=address.ca_file, cert_reqs=ssl.CERT_REQUIRED)
+            context = _tls_context(address)
+            _probe_tls(address, context, connect_timeout_s)
+            client.tls_set_context(context)
             if address.insecure:
                 client.tls_insecure_set(True)
         if role == "device":
