@@ -26,6 +26,7 @@ from robotkit.mcu import (
     wrapped_count_delta,
 )
 from robotkit.mcu.core import StreamScheduler
+from robotkit.mcu.quadruped import QuadrupedMcu, QuadrupedMcuConfig
 from robotkit.protocol import Codec, FrameSplitter, RobotKind, cobs_decode, cobs_encode, crc16
 from robotkit.robots.pendulum import PENDULUM
 
@@ -191,3 +192,56 @@ def test_calibration_records() -> None:
     for case in data["bad"]:
         with pytest.raises(CalibrationError):
             CalibrationRecord.from_bytes(bytes.fromhex(case["record"]), case["robot"])
+
+
+# -- quadruped ------------------------------------------------------------------------------
+QUADRUPED_CASES = load("quadruped.json")
+
+
+def run_quadruped_case(mcu: QuadrupedMcu, case: dict[str, Any], tolerance: float) -> None:
+    for number, step in enumerate(case["steps"]):
+        where = f"{case['name']} step {number}: {step['op']}"
+        if step["op"] == "action":
+            if step["rejected"]:
+                with pytest.raises(ValueError):
+                    mcu.on_action(step["values"], step["t"])
+                set_points = tuple(mcu.set_points)
+            else:
+                set_points = mcu.on_action(step["values"], step["t"])
+            assert list(set_points) == pytest.approx(step["set_points"], abs=tolerance), where
+        elif step["op"] == "tick":
+            out = mcu.tick(
+                step["t"],
+                step["servo_counts"],
+                step["yaw"],
+                step["pitch"],
+                step["roll"],
+                step["x"],
+                step["y"],
+                step["battery_v"],
+            )
+            assert list(out.observation) == pytest.approx(step["observation"], abs=tolerance), where
+            assert list(out.set_points_rad) == pytest.approx(step["set_points"], abs=tolerance)
+            assert (out.limp, int(out.safety)) == (step["limp"], step["safety"]), where
+        elif step["op"] == "stop":
+            assert list(mcu.stop_servos()) == pytest.approx(step["set_points"], abs=tolerance)
+        elif step["op"] == "release":
+            mcu.release_servos(step["t"])
+        else:
+            raise AssertionError(f"unknown op in {where}")
+
+
+def quadruped_config(config: dict[str, Any]) -> QuadrupedMcuConfig:
+    return QuadrupedMcuConfig(
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
+    )
+
+
+@pytest.mark.parametrize("case", QUADRUPED_CASES["cases"], ids=lambda case: case["name"])
+def test_quadruped_mcu_vectors(case: dict[str, Any]) -> None:
+    mcu = QuadrupedMcu(quadruped_config(case["config"]))
+    run_quadruped_case(mcu, case, QUADRUPED_CASES["tolerance"])
+
+
+def test_quadruped_default_config_is_the_boards() -> None:
+    assert quadruped_config(QUADRUPED_CASES["default_config"]) == QuadrupedMcuConfig()

@@ -36,6 +36,7 @@ from robotkit.mcu import (
     wrapped_count_delta,
 )
 from robotkit.mcu.core import StreamScheduler
+from robotkit.mcu.quadruped import QuadrupedMcu, QuadrupedMcuConfig
 from robotkit.protocol import (
     Ack,
     AckStatus,
@@ -708,6 +709,219 @@ def pendulum_vectors() -> Json:
     }
 
 
+class QuadrupedScript:
+    """Runs a scenario on the Python quadruped MCU and records it as vector steps."""
+
+    def __init__(self, name: str, **config: Any) -> None:
+        self.name = name
+        self.config = QuadrupedMcuConfig(**config)
+        self.mcu = QuadrupedMcu(self.config)
+        self.steps: list[Json] = []
+
+    def action(self, t: int, values: list[float]) -> tuple[float, ...]:
+        step: Json = {"op": "action", "t": t, "values": values}
+        try:
+            step["set_points"] = list(self.mcu.on_action(values, t))
+            step["rejected"] = False
+        except ValueError:
+            step["set_points"] = list(self.mcu.set_points)
+            step["rejected"] = True
+        self.steps.append(step)
+        return tuple(step["set_points"])
+
+    def tick(
+        self,
+        t: int,
+        counts: list[int],
+        yaw: float = 0.0,
+        pitch: float = 0.0,
+        roll: float = 0.0,
+        x: float = 0.0,
+        y: float = 0.0,
+        battery_v: float = 7.4,
+    ) -> Any:
+        out = self.mcu.tick(t, counts, yaw, pitch, roll, x, y, battery_v)
+        self.steps.append(
+            {
+                "op": "tick",
+                "t": t,
+                "servo_counts": counts,
+                "yaw": yaw,
+                "pitch": pitch,
+                "roll": roll,
+                "x": x,
+                "y": y,
+                "battery_v": battery_v,
+                "observation": list(out.observation),
+                "set_points": list(out.set_points_rad),
+                "limp": out.limp,
+                "safety": int(out.safety),
+            }
+        )
+        return out
+
+    def stop(self) -> tuple[float, ...]:
+        set_points = self.mcu.stop_servos()
+        self.steps.append({"op": "stop", "set_points": list(set_points)})
+        return set_points
+
+    def release(self, t: int) -> None:
+        self.mcu.release_servos(t)
+        self.steps.append({"op": "release", "t": t})
+
+    def record(self) -> Json:
+        config = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.config).items()}
+        return {"name": self.name, "config": config, "steps": self.steps}
+
+
+MID8 = [2048] * 8
+HOME = QuadrupedMcuConfig().servo_home_rad
+
+
+def quadruped_scenarios() -> list[Callable[[], QuadrupedScript]]:
+    def filter_and_map() -> QuadrupedScript:
+        s = QuadrupedScript("filter_and_map")
+        points = s.action(0, [0.5, -0.5, 0.25, 0.0, 1.0, -1.0, 0.1, -0.1])
+        assert points[0] == HOME[0] + 0.8 * 0.25
+        s.action(50_000, [0.5, -0.5, 0.25, 0.0, 1.0, -1.0, 0.1, -0.1])
+        assert s.tick(60_000, MID8).safety == F.NONE
+        return s
+
+    def joint_limit() -> QuadrupedScript:
+        s = QuadrupedScript("joint_limit", filter_alpha=1.0)
+        points = s.action(0, [1.0] * 8)
+        assert points[1] == -0.3 and points[0] == 1.3  # knee clamped at its straight stop
+        assert s.tick(10_000, MID8).safety == F.JOINT_LIMIT
+        assert s.tick(20_000, MID8).safety == F.NONE  # reported once
+        s.action(30_000, [-1.0] * 8)
+        s.action(40_000, [1.5, -7.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # clipped to [-1, 1]
+        s.tick(50_000, MID8)
+        return s
+
+    def tilt_safe_pose() -> QuadrupedScript:
+        s = QuadrupedScript("tilt_safe_pose", filter_alpha=1.0)
+        s.action(0, [0.6] * 8)
+        s.tick(10_000, MID8, pitch=math.pi / 4)  # at the limit: not tilted
+        out = s.tick(20_000, MID8, pitch=0.8)
+        assert out.safety & F.TILT and out.set_points_rad == HOME
+        assert s.action(30_000, [1.0] * 8) == HOME  # the safety loop wins
+        assert s.tick(40_000, MID8, roll=-0.9).safety & F.TILT
+        assert s.tick(50_000, MID8, roll=0.1).safety == F.NONE
+        assert s.action(60_000, [0.25] * 8)[0] == HOME[0] + 0.8 * 0.25
+        return s
+
+    def low_battery_limp() -> QuadrupedScript:
+        s = QuadrupedScript("low_battery_limp")
+        s.action(0, [0.4] * 8)
+        counts = [1000, 3000, 2048, 2100, 1900, 2500, 2048, 1500]
+        out = s.tick(10_000, counts, battery_v=6.3)
+        assert out.limp and out.safety & F.LOW_BATTERY
+        assert s.action(20_000, [1.0] * 8) == out.set_points_rad
+        assert s.tick(30_000, counts, battery_v=6.5).limp  # hysteresis: 6.6 to clear
+        assert s.tick(40_000, counts, battery_v=6.5, pitch=1.2).limp  # limp beats tilt
+        assert not s.tick(50_000, counts, battery_v=6.7).limp
+        return s
+
+    def watchdog_holds() -> QuadrupedScript:
+        s = QuadrupedScript("watchdog_holds", watchdog_timeout_us=100_000)
+        s.tick(0, MID8)
+        s.action(1_000, [0.8] * 8)
+        assert s.tick(101_000, MID8).safety == F.NONE
+        out = s.tick(101_001, [1500] * 8)
+        assert out.safety == F.WATCHDOG and out.set_points_rad[0] != s.steps[1]["set_points"][0]
+        assert s.tick(150_000, [1600] * 8).safety == F.WATCHDOG
+        s.action(160_000, [0.0] * 8)
+        assert s.tick(170_000, MID8).safety == F.NONE
+        return s
+
+    def stop_release_rezero() -> QuadrupedScript:
+        s = QuadrupedScript("stop_release_rezero", watchdog_timeout_us=100_000)
+        s.action(0, [0.5] * 8)
+        s.tick(10_000, MID8, yaw=0.3, x=0.1)
+        assert s.stop() == HOME
+        assert s.action(20_000, [1.0] * 8) == HOME
+        for k in range(1, 4):
+            assert s.tick(k * 500_000, MID8, yaw=0.5, x=0.2).safety == F.SERVO_STOP
+        s.release(2_000_000)
+        out = s.tick(2_050_000, MID8, yaw=1.0, x=0.3)
+        assert out.observation[8] == 0.0 and out.observation[11] == 0.0
+        assert out.observation[12] == 0.0
+        s.tick(2_100_000, MID8, yaw=1.2, x=0.32, y=0.05)
+        return s
+
+    def yaw_wraps() -> QuadrupedScript:
+        s = QuadrupedScript("yaw_wraps")
+        s.tick(0, MID8, yaw=3.0)
+        out = s.tick(50_000, MID8, yaw=-3.0, x=0.01)
+        assert 0.0 < out.observation[11] < 0.3  # turned left across ±π
+        s.tick(100_000, MID8, yaw=-2.5, x=0.02, y=0.01)
+        s.tick(150_000, MID8, yaw=2.9, x=0.015, y=-0.01)
+        return s
+
+    def non_finite_action() -> QuadrupedScript:
+        s = QuadrupedScript("non_finite_action", watchdog_timeout_us=100_000)
+        s.action(0, [0.2] * 8)
+        s.action(50_000, [0.0] * 7 + [math.nan])
+        s.action(60_000, [math.inf] + [0.0] * 7)
+        assert s.steps[-1]["rejected"] and s.steps[-2]["rejected"]
+        assert s.tick(100_001, MID8).safety == F.WATCHDOG  # refused actions do not feed it
+        return s
+
+    def random_walk() -> QuadrupedScript:
+        s = QuadrupedScript("random_walk", filter_alpha=0.4, watchdog_timeout_us=120_000)
+        rng = random.Random(8)
+        t = 0
+        counts = [2048] * 8
+        yaw = x = y = 0.0
+        for _ in range(300):
+            t += rng.choice([0, 1, 20_000, 50_000, 50_000, 150_000])
+            kind = rng.random()
+            if kind < 0.4:
+                s.action(t, [rng.uniform(-1.2, 1.2) for _ in range(8)])
+            elif kind < 0.43:
+                s.stop()
+            elif kind < 0.46:
+                s.release(t)
+            else:
+                counts = [min(4095, max(0, c + rng.randrange(-300, 301))) for c in counts]
+                yaw = wrap_angle_py(yaw + rng.uniform(-0.4, 0.4))
+                x += rng.uniform(-0.01, 0.03)
+                y += rng.uniform(-0.01, 0.01)
+                pitch = rng.choice([0.0, 0.1, -0.2, 0.9])
+                roll = rng.choice([0.0, 0.05, -1.0])
+                battery = rng.choice([7.4, 7.4, 7.0, 6.5, 6.3])
+                s.tick(t, counts, yaw, pitch, roll, x, y, battery)
+        seen = {step["safety"] for step in s.steps if step["op"] == "tick"}
+        for flag in (F.TILT, F.LOW_BATTERY, F.WATCHDOG, F.SERVO_STOP, F.JOINT_LIMIT):
+            assert any(bits & flag for bits in seen), flag
+        return s
+
+    return [
+        filter_and_map,
+        joint_limit,
+        tilt_safe_pose,
+        low_battery_limp,
+        watchdog_holds,
+        stop_release_rezero,
+        yaw_wraps,
+        non_finite_action,
+        random_walk,
+    ]
+
+
+def wrap_angle_py(angle: float) -> float:
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def quadruped_vectors() -> Json:
+    default = QuadrupedScript("default").record()["config"]
+    return {
+        "tolerance": TOLERANCE,
+        "default_config": default,
+        "cases": [scenario().record() for scenario in quadruped_scenarios()],
+    }
+
+
 def render(data: Json) -> str:
     # NaN and ±Infinity are written as JSON's common extension; both readers accept them.
     return json.dumps(data, indent=1, allow_nan=True) + "\n"
@@ -719,6 +933,7 @@ GENERATORS: dict[str, Callable[[], Json]] = {
     "watchdog.json": watchdog_vectors,
     "scheduler.json": scheduler_vectors,
     "pendulum.json": pendulum_vectors,
+    "quadruped.json": quadruped_vectors,
     "codec.json": codec_vectors,
     "calibration.json": calibration_vectors,
 }

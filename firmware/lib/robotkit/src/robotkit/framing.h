@@ -30,6 +30,12 @@ class FrameSplitter {
  public:
   // Feeds one byte; true when it completed a frame (read it with frame()/size()).
   bool feed(uint8_t byte);
+  // Drops a partial frame (the console consumed those bytes as a line).
+  void reset() {
+    size_ = 0;
+    overflowing_ = false;
+    complete_ = false;
+  }
   const uint8_t* frame() const { return buffer_; }
   size_t size() const { return size_; }
   uint32_t oversized() const { return oversized_; }
