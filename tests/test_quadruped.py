@@ -90,8 +90,8 @@ def test_env_reward_choice_reaches_info_and_rejects_unknown_names() -> None:
     env.reset(seed=1)
     obs, reward, _, _, info = env.step(np.full(8, 0.3, dtype=np.float32))
     terms = {k: v for k, v in info.items() if k.startswith("reward_")}
-    assert set(terms) == {"reward_forward", "reward_turn", "reward_yaw", "reward_pitch"} | {
-        "reward_roll"
+    assert set(terms) == {
+        f"reward_{t}" for t in ("forward", "turn", "yaw", "pitch", "roll", "fall")
     }
     assert float(reward) == pytest.approx(sum(terms.values()))
     assert terms["reward_turn"] == pytest.approx(float(obs[11]))
@@ -100,16 +100,24 @@ def test_env_reward_choice_reaches_info_and_rejects_unknown_names() -> None:
         make(reward="fastest")
 
 
-def test_falling_over_ends_the_episode_and_the_next_reset_stands_up() -> None:
-    env = make()
+@pytest.mark.parametrize(("reward", "fall_term"), [("magnitude", -10.0), ("paper", 0.0)])
+def test_falling_over_ends_the_episode_and_the_next_reset_stands_up(
+    reward: str, fall_term: float
+) -> None:
+    env = make(reward=reward)
     twin = twin_of(env)
     env.reset(seed=2)
+    _, _, _, _, info = env.step(np.zeros(8, dtype=np.float32))
+    assert info["reward_fall"] == 0.0
     data = twin.plant.data
     data.qpos[3:7] = [math.cos(0.6), math.sin(0.6), 0.0, 0.0]  # rolled 69° onto its side
     mujoco.mj_forward(twin.plant.model, data)
-    _, _, terminated, truncated, info = env.step(np.zeros(8, dtype=np.float32))
+    _, reward_value, terminated, truncated, info = env.step(np.zeros(8, dtype=np.float32))
     assert terminated and not truncated
     assert "TILT" in info["safety"] and info["safety_trip"]
+    assert info["reward_fall"] == fall_term
+    terms = [v for k, v in info.items() if k.startswith("reward_")]
+    assert float(reward_value) == pytest.approx(sum(terms))
     env.reset()
     assert not twin.fallen()
     assert twin.torso_height() > 0.12

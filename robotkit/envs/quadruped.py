@@ -55,14 +55,18 @@ class QuadrupedEnv(RobotEnv):
     | ``"magnitude"`` (default) | w·Δd − k·(\\|Δyaw\\| + \\|yaw\\| + \\|pitch\\| + \\|roll\\|) |
     | ``"paper"`` | w·Δd + Δyaw − k·yaw − k·pitch − k·roll, as printed |
 
-    k = ``orientation_weight`` (0.1). The default penalises magnitudes because the printed
+    k = ``orientation_weight`` (0.1). On the step a fall ends the episode, ``reward_fall``
+    = −``fall_penalty`` is added (default: 10 for ``magnitude``, 0 for ``paper``, which
+    prints none): without it a policy with nothing but penalties to collect learns that
+    falling early pays. The default penalises magnitudes because the printed
     form pays for leaning nose-up or to the left, turning right and spinning left, which a
     policy learns instead of walking; the paper's text ("marginally penalizes differences
     from level orientation") describes magnitudes. ``forward_weight`` = 100 counts Δd in
     centimetres (the paper gives no unit), so walking 1 m per episode earns 100 while a
     0.1 rad lean held all episode costs 5. ``info`` carries each term (``reward_forward``,
-    ``reward_turn``, ``reward_yaw``, ``reward_pitch``, ``reward_roll``), the distance walked
-    so far this episode (``episode_distance_m``, the sum of Δd) and the safety bits.
+    ``reward_turn``, ``reward_yaw``, ``reward_pitch``, ``reward_roll``, ``reward_fall``),
+    the distance walked so far this episode (``episode_distance_m``, the sum of Δd) and
+    the safety bits.
 
     ## Episode
     Each reset stands the robot up if it fell (twin), holds the standing pose for 2 s, and
@@ -72,8 +76,8 @@ class QuadrupedEnv(RobotEnv):
     ## Arguments
     ``device``: ``"twin"`` (default), ``"twin://ideal"``, ``"mqtt://host:port/robot-id"``,
     ``"serial:///dev/ttyACM0"`` or a :class:`~robotkit.devices.Device`. ``reward``,
-    ``forward_weight``, ``orientation_weight`` as above. Twin options pass through:
-    ``realism=TwinRealism(...)`` (IMU noise and drift, latency), ``mcu_config=
+    ``forward_weight``, ``orientation_weight``, ``fall_penalty`` as above. Twin options
+    pass through: ``realism=TwinRealism(...)`` (IMU noise and drift, latency), ``mcu_config=
     QuadrupedMcuConfig(...)`` (filter, limits, tilt and battery cut-off),
     ``battery_voltage_v``, ``start_noise_rad``, ``camera``.
     """
@@ -85,6 +89,7 @@ class QuadrupedEnv(RobotEnv):
         reward: str = DEFAULT_REWARD,
         forward_weight: float = QUADRUPED.forward_weight,
         orientation_weight: float = QUADRUPED.orientation_weight,
+        fall_penalty: float | None = None,
         **options: Any,
     ) -> None:
         spec = replace(
@@ -92,6 +97,7 @@ class QuadrupedEnv(RobotEnv):
             reward_name=reward,
             forward_weight=forward_weight,
             orientation_weight=orientation_weight,
+            fall_penalty=fall_penalty,
         )
         super().__init__(
             spec,
@@ -102,6 +108,7 @@ class QuadrupedEnv(RobotEnv):
             **options,
         )
         self._distance_index = spec.field_index("distance_delta")
+        self._fall_term = spec.fall_term
         self._episode_distance = 0.0
 
     def _info(self, reading: Reading, terms: dict[str, float]) -> dict[str, Any]:
@@ -115,6 +122,8 @@ class QuadrupedEnv(RobotEnv):
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         observation, reward, terminated, truncated, info = super().step(action)
+        # terminated means a fall: TILT is the env's only terminal safety bit
+        info["reward_fall"] = self._fall_term if terminated else 0.0
         self._episode_distance += float(observation[self._distance_index])
         info["episode_distance_m"] = self._episode_distance
-        return observation, reward, terminated, truncated, info
+        return observation, float(reward) + info["reward_fall"], terminated, truncated, info

@@ -32,10 +32,10 @@ MCU's exponential filter and joint-limit clamp before the servo gets it.
 
 Reward, a named choice (:data:`REWARDS`); Δd enters as ``forward_weight · Δd``:
 
-| name | R |
-|---|---|
-| ``paper`` | w·Δd + Δyaw − 0.1·yaw − 0.1·pitch − 0.1·roll (as printed in the paper) |
-| ``magnitude`` | w·Δd − 0.1·(\\|Δyaw\\| + \\|yaw\\| + \\|pitch\\| + \\|roll\\|) (default) |
+| name | R | on a fall |
+|---|---|---|
+| ``paper`` | w·Δd + Δyaw − 0.1·yaw − 0.1·pitch − 0.1·roll (as printed in the paper) | 0 |
+| ``magnitude`` | w·Δd − 0.1·(\\|Δyaw\\| + \\|yaw\\| + \\|pitch\\| + \\|roll\\|) (default) | −10 |
 
 ``magnitude`` is the default because the printed form rewards *signed* angles: holding yaw,
 pitch and roll negative (turned right, nose up, left side down) or spinning left (Δyaw > 0)
@@ -44,7 +44,12 @@ walking. The text says the reward "marginally penalizes differences from level
 orientation", which only magnitudes do. The paper prints Δd without a unit;
 ``forward_weight`` = 100 reads it in centimetres, the scale at which the orientation terms
 are marginal (walking 1 m per 500-step episode earns 100; a 0.1 rad lean all episode costs
-5). Episodes last 500 steps of 50 ms; tilt beyond 45° in pitch or roll ends one.
+5). A fall (tilt beyond 45° in pitch or roll) ends the episode; ``magnitude`` then
+subtracts ``fall_penalty`` = 10 once (``reward_fall``), because its per-step terms are
+never positive without forward motion: with nothing to lose at termination (the value of a
+terminal state is 0), a flailing policy would learn that falling early pays. The paper
+prints no such term (its robot's episodes just end), so ``paper`` keeps 0. Episodes last
+500 steps of 50 ms.
 """
 
 from __future__ import annotations
@@ -146,6 +151,9 @@ def _reward_magnitude(
 REWARDS = {"paper": _reward_paper, "magnitude": _reward_magnitude}
 """Reward forms by name; each returns its named terms, which sum to the reward."""
 
+FALL_PENALTIES = {"paper": 0.0, "magnitude": 10.0}
+"""Default one-off penalty on the step a fall (TILT) ends the episode, per reward form."""
+
 DEFAULT_REWARD = "magnitude"
 
 
@@ -159,6 +167,17 @@ class QuadrupedSpec(RobotSpec):
     """Reward per metre of Δd (100: Δd counted in cm)."""
     orientation_weight: float = 0.1
     """Weight of the yaw, pitch, roll and Δyaw terms (the paper's 0.1)."""
+    fall_penalty: float | None = None
+    """Subtracted on the step a fall ends the episode; None: the form's default
+    (:data:`FALL_PENALTIES`: paper 0, magnitude 10)."""
+
+    @property
+    def fall_term(self) -> float:
+        """The ``reward_fall`` term of a step that ends in a fall (≤ 0)."""
+        penalty = (
+            FALL_PENALTIES[self.reward_name] if self.fall_penalty is None else self.fall_penalty
+        )
+        return -penalty
 
     def __post_init__(self) -> None:
         if self.reward_name not in REWARDS:
