@@ -86,7 +86,7 @@ def test_garbage_on_the_topics_is_counted_and_the_device_keeps_serving(
         env.reset(seed=0)
         rng = np.random.default_rng(0)
         sent = 0
-        for topic in ("action", "cmd"):
+        for topic in ("action", "cmd", "obs", "event"):  # device's topics, then the host's
             for size in (0, 1, 10, 26, 60, 154, 155, 1000):
                 if size:
                     sent += 1
@@ -97,7 +97,9 @@ def test_garbage_on_the_topics_is_counted_and_the_device_keeps_serving(
         deadline = time.monotonic() + 5
         while sum(served.stats.rejected.values()) < sent and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert sum(served.stats.rejected.values()) == sent
+        assert sum(served.stats.rejected.values()) == sent // 2
+        host_codec = env.unwrapped.device.codec  # type: ignore[attr-defined]
+        assert host_codec.rejected_total == sent // 2  # the host survived its share too
         env.step(np.zeros(1, np.float32))  # still serving
         assert served.stats.actions == 4
     finally:

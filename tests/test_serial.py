@@ -82,3 +82,18 @@ def test_a_silent_line_gives_a_clear_timeout() -> None:
 def test_a_missing_port_is_a_clear_error() -> None:
     with pytest.raises(DeviceError, match="cannot open serial port"):
         make_device(PENDULUM, "serial:///dev/robotkit-no-such-port")
+
+
+def test_real_time_over_a_pty() -> None:
+    endpoint = PtyEndpoint()
+    twin = make_twin(PENDULUM, "twin", discrete=False)
+    server = DeviceServer(twin, endpoint.transport(), lockstep=False, stream_period_s=0.01)
+    with ServerThread(server):
+        device = make_device(PENDULUM, f"serial://{endpoint.path}?period=0.03&timeout=1")
+        try:
+            device.reset(seed=0)
+            readings = [device.step(np.zeros(1, np.float32)) for _ in range(5)]
+        finally:
+            device.close()
+    assert [r.ack_seq for r in readings] == [1, 2, 3, 4, 5]
+    assert server.stats.observations > 5
