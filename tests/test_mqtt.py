@@ -224,3 +224,24 @@ def test_tls_with_a_ca_file_and_without(tmp_path: Path) -> None:
                 device.close()
     finally:
         broker.stop()
+
+
+def test_both_ends_reconnect_after_the_broker_restarts(mosquitto: Mosquitto) -> None:
+    with serve(mosquitto.url()) as server:
+        device = make_device(PENDULUM, mosquitto.url(query="period=0&timeout=1"))
+        try:
+            device.reset(seed=0)
+            mosquitto.kill()
+            with pytest.raises(DeviceTimeout):
+                device.step(np.zeros(1, np.float32))
+            mosquitto.start()  # same port; paho retries with backoff (1 s, doubling to 8 s)
+            deadline = time.monotonic() + 15
+            transports = (server.transport, device.transport)
+            while any(t.link_error() for t in transports) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert server.transport.reconnects == 1  # type: ignore[attr-defined]
+            assert device.transport.reconnects == 1  # type: ignore[attr-defined]
+            device.reset(seed=0)  # the same env goes on with a new episode
+            assert device.step(np.zeros(1, np.float32)).ack_seq >= 1
+        finally:
+            device.close()
