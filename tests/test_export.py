@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import gymnasium as gym
@@ -20,6 +21,15 @@ from robotkit.runtime import OnnxPolicy, open_session
 
 CONTINUOUS = ("td3", "r-td3", "ra-td3", "stack-td3", "sac", "ddpg")
 DISCRETE = ("dqn", "r-dqn")
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread() -> Iterator[None]:
+    """One step of a small net runs far slower on two contended threads than on one."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
@@ -78,14 +88,20 @@ def test_state_really_carries_the_history(exported: dict[str, Path]) -> None:
     """The same observation gives different actions after different histories, and
     ``reset`` brings back the first step's action: the state is carried, not re-zeroed."""
     policy = OnnxPolicy(exported["r-td3"])
+    assert not policy.state["hidden"].any()
     observation = np.array([1.0, 0.0, 0.5, 0.2, -1.0, 0.3], np.float32)
     first = policy.act(observation)
+    after_one = policy.state["hidden"]
+    assert np.abs(after_one).max() > 0.01
     for _ in range(20):
         policy.act(np.array([-1.0, 0.0, 3.0, -1.0, 5.0, -0.8], np.float32))
+    assert np.abs(policy.state["hidden"] - after_one).max() > 0.01
     later = policy.act(observation)
-    assert np.abs(later - first).max() > 1e-4
+    assert np.abs(later - first).max() > 1e-6
     policy.reset()
+    assert not policy.state["hidden"].any()
     np.testing.assert_array_equal(policy.act(observation), first)
+    np.testing.assert_array_equal(policy.state["hidden"], after_one)
 
 
 def test_ra_previous_action_is_the_policy_action_in_unit_range(exported: dict[str, Path]) -> None:

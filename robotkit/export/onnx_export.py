@@ -34,6 +34,7 @@ from torch import nn
 
 from robotkit._version import __version__
 from robotkit.export.gru import GRUStep
+from robotkit.export.tidy import tidy
 from robotkit.runtime.policy import FORMAT_KEY, FORMAT_VERSION, PolicyInfo, open_session
 
 if TYPE_CHECKING:
@@ -215,7 +216,7 @@ def policy_graph(
             )
     finally:
         module.train(was_training)
-    model = onnx.load_from_string(buffer.getvalue())
+    model = tidy(onnx.load_from_string(buffer.getvalue()))
     model.producer_name = "robotkit"
     model.producer_version = __version__
     model.doc_string = (

@@ -20,6 +20,7 @@ state buffers swap roles every step, so nothing is copied or allocated per step)
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -205,6 +206,7 @@ class OnnxPolicy:
                 f"metadata says {self.info.observation_dim} entries"
             )
         self._observation = np.zeros(observation_shape, np.float32)
+        self._observation_shape = observation_shape[1:]
         action_out = outputs["action"]
         self._action = np.zeros(_concrete(action_out.shape), _NUMPY_DTYPES[action_out.type])
         self._q_values = (
@@ -259,13 +261,15 @@ class OnnxPolicy:
         """The action for ``observation``; advances the recurrent state by one step."""
         if (
             type(observation) is not np.ndarray
-            or observation.shape != self._observation.shape[1:]
+            or observation.shape != self._observation_shape
             or observation.dtype.kind != "f"
         ):
             self._check(observation)
         self._observation[0] = observation
-        if not np.isfinite(self._observation).all():
-            raise ObservationError(f"observation must be finite, got {observation}")
+        # a NaN would poison the recurrent state for the rest of the episode; summing a
+        # short list is several µs cheaper than any numpy reduction at this size
+        if not math.isfinite(sum(self._observation[0].tolist())):
+            self._check_finite()
         self._run()
         if self._q_values is not None:
             return int(self._action[0])
@@ -279,10 +283,16 @@ class OnnxPolicy:
             self.session.run_with_iobinding(self._bindings[self._side], self._run_options)
         self._side = 1 - self._side
 
+    def _check_finite(self) -> None:
+        values = self._observation[0]
+        if not np.isfinite(values).all():
+            raise ObservationError(f"observation must be finite, got {values}")
+        # else finite values whose sum overflowed: absurd for a robot, but not an error
+
     def _check(self, observation: Any) -> None:
         """The slow path of :meth:`act`'s check: a clear error, or return for a fine array
         (a subclass such as a masked array)."""
-        expected = self._observation.shape[1:]
+        expected = self._observation_shape
         if not isinstance(observation, np.ndarray):
             raise ObservationError(
                 f"observation must be a numpy array of shape {expected}, got "
