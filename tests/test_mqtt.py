@@ -168,9 +168,12 @@ def test_wrong_password_is_refused_clearly(tmp_path: Path) -> None:
 
 def test_real_time_mode_streams_on_its_own_clock(mosquitto: Mosquitto) -> None:
     with serve(mosquitto.url(), lockstep=False, stream_period_s=0.01) as server:
-        device = make_device(PENDULUM, mosquitto.url(query="period=0.03&timeout=1"))
+        query = "period=0.03&timeout=1&servo_stop_ms=300"
+        device = make_device(PENDULUM, mosquitto.url(query=query))
         try:
+            started = time.monotonic()
             first = device.reset(seed=0)
+            assert time.monotonic() - started >= 0.3  # the servo stop, in wall time
             readings = [device.step(np.zeros(1, np.float32)) for _ in range(10)]
         finally:
             device.close()

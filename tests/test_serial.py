@@ -89,7 +89,9 @@ def test_real_time_over_a_pty() -> None:
     twin = make_twin(PENDULUM, "twin", discrete=False)
     server = DeviceServer(twin, endpoint.transport(), lockstep=False, stream_period_s=0.01)
     with ServerThread(server):
-        device = make_device(PENDULUM, f"serial://{endpoint.path}?period=0.03&timeout=1")
+        device = make_device(
+            PENDULUM, f"serial://{endpoint.path}?period=0.03&timeout=1&servo_stop_ms=0"
+        )
         try:
             device.reset(seed=0)
             readings = [device.step(np.zeros(1, np.float32)) for _ in range(5)]

@@ -10,7 +10,8 @@ runs with no hardware. Two modes:
 - **lockstep** (fast tests): each action advances the twin one control period and produces
   exactly one observation; nothing streams on its own.
 
-The 2 s servo stop of START_EPISODE is simulated at once in both modes (the twin's reset).
+The twin's reset simulates START_EPISODE's 2 s servo stop at once; in real time the server
+then waits it out in wall time before it answers, as a board does.
 """
 
 from __future__ import annotations
@@ -206,6 +207,8 @@ class DeviceServer:
         self._episode = False
         self._last_safety = 0
         self._last_action_at: float | None = None
+        self._starting: tuple[float, Packet, Reading] | None = None
+        """Real time: (when, START_EPISODE, first reading) while the servo stop runs."""
         self._stop = threading.Event()
         self._anchor = time.perf_counter()
 
@@ -313,13 +316,14 @@ class DeviceServer:
         if isinstance(body, StartEpisode):
             self._ack_seq = NO_ACK
             self._last_safety = 0
+            self._episode = False
             reading = self._driver.reset(body.seed) if self._driver else self.twin.reset(body.seed)
-            self._episode = True
-            self._last_action_at = None
             self.stats.episodes += 1
-            self._ack(packet)
-            self._publish(reading)
-            self._restart_clock()
+            if self._driver is None:
+                self._begin_episode(packet, reading)
+            else:  # a board answers when its servo stop is over: wait it out in wall time
+                ready = time.perf_counter() + body.servo_stop_ms / 1000.0
+                self._starting = (ready, packet, reading)
         elif isinstance(body, Stream):
             self._streaming = body.enabled
             self._ack(packet)
@@ -340,9 +344,18 @@ class DeviceServer:
         elif isinstance(body, Empty) and body.message_id is MessageId.SAFE_STOP:
             self._streaming = False
             self._episode = False
+            self._starting = None
             self._ack(packet)
         else:  # PING
             self._ack(packet)
+
+    def _begin_episode(self, packet: Packet, reading: Reading) -> None:
+        self._starting = None
+        self._episode = True
+        self._last_action_at = None
+        self._ack(packet)
+        self._publish(reading)
+        self._restart_clock()
 
     def _configure(self, packet: Packet, body: Configure) -> None:
         period = body.stream_period_us
@@ -386,9 +399,13 @@ class DeviceServer:
             wait = 0.05
             if self._driver is not None and self._episode and self._streaming:
                 wait = min(wait, max(0.0, self._next_tick - now))
+            if self._starting is not None:
+                wait = min(wait, max(0.0, self._starting[0] - now))
             data = self.transport.receive(wait)
             if data is not None:
                 self.handle(data)
+            if self._starting is not None and time.perf_counter() >= self._starting[0]:
+                self._begin_episode(self._starting[1], self._starting[2])
             if self._driver is not None and self._episode and self._streaming:
                 self._tick()
         return self.stats
