@@ -85,23 +85,24 @@ def test_garbage_on_the_topics_is_counted_and_the_device_keeps_serving(
     try:
         env.reset(seed=0)
         rng = np.random.default_rng(0)
-        sent = 0
-        for topic in ("action", "cmd", "obs", "event"):  # device's topics, then the host's
-            for size in (0, 1, 10, 26, 60, 154, 155, 1000):
-                if size:
-                    sent += 1
+        sizes = (0, 1, 10, 26, 60, 154, 155, 1000)
+        per_side = 2 * sum(1 for size in sizes if size)  # empty payloads are not packets
+        for topic in ("action", "cmd", "obs", "event"):  # the device's topics, the host's
+            for size in sizes:
                 payload = rng.integers(0, 256, size).astype(np.uint8).tobytes()
                 vandal.publish_raw(topic, payload, qos=1)
-        for _ in range(3):
-            _, _, _, _, _info = env.step(np.zeros(1, np.float32))
-        deadline = time.monotonic() + 5
-        while sum(served.stats.rejected.values()) < sent and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert sum(served.stats.rejected.values()) == sent // 2
         host_codec = env.unwrapped.device.codec  # type: ignore[attr-defined]
-        assert host_codec.rejected_total == sent // 2  # the host survived its share too
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and (
+            sum(served.stats.rejected.values()) < per_side or host_codec.rejected_total < per_side
+        ):
+            env.step(np.zeros(1, np.float32))  # the host decodes what came while it waits
+            time.sleep(0.005)
+        assert sum(served.stats.rejected.values()) == per_side
+        assert host_codec.rejected_total == per_side
+        actions = served.stats.actions
         env.step(np.zeros(1, np.float32))  # still serving
-        assert served.stats.actions == 4
+        assert served.stats.actions == actions + 1
     finally:
         vandal.close()
         env.close()
