@@ -131,6 +131,7 @@ def train(
 ) -> None:
     """Train ALGO on ROBOT (its MuJoCo twin unless --device names hardware)."""
     _need_torch()
+    from robotkit.devices import DeviceError
     from robotkit.train.config import TrainConfig
     from robotkit.train.loop import Progress, TrainingStopped
     from robotkit.train.loop import train as run_training
@@ -207,9 +208,12 @@ def train(
             f"{stopped}; resume with: robotkit train {robot} --algo {algo} "
             f"--run-dir {stopped.run_dir} --resume"
         ) from stopped
-    except (ValueError, FileNotFoundError, OSError) as error:
+    except (ValueError, OSError, DeviceError) as error:
         end_line()
         raise click.ClickException(str(error).splitlines()[0]) from error
+    except ImportError as error:  # a device transport that is not installed
+        end_line()
+        raise click.ClickException(f"cannot open device {device!r}: {error}") from error
     end_line()
     click.echo(
         f"{result.steps:,} steps, {result.episodes} episodes; last eval "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -146,6 +147,7 @@ class Trainer:
         progress_interval_s: float = 1.0,
     ) -> None:
         self.config, self.run = prepare_config(config, run_dir, resume)
+        self.created = not resume
         c = self.config
         torch.set_num_threads(c.torch_threads)
         torch.manual_seed(c.seed)
@@ -249,8 +251,14 @@ class Trainer:
 
     def run_training(self) -> TrainResult:
         c = self.config
-        env = make_env(c)
         twin = c.device.startswith("twin")
+        try:
+            env = make_env(c)
+        except BaseException:
+            # a device that cannot be opened leaves no half-made run behind to block a retry
+            if self.created and self.run.latest_checkpoint() is None:
+                shutil.rmtree(self.run.path, ignore_errors=True)
+            raise
         eval_env = make_env(c) if twin else env
         try:
             self._loop(env, eval_env, separate_eval=twin)

@@ -1,0 +1,192 @@
+"""Training throughput: env steps/s with one gradient update per step.
+
+robotkit ``td3`` and ``r-td3`` beside Stable-Baselines3 TD3 with the same networks
+(256-256), batch 256, the same env (``robotkit/Pendulum-v0`` on its twin), the same torch
+thread count, in one run; printed as ratios. Also: the GRU step's share of one env step, and
+the p50/p99 of one update against the pendulum's 60 ms control period.
+
+    python bench/throughput.py                  # a few thousand steps each (~1-2 min)
+    python bench/throughput.py --steps 20000    # longer, steadier figures
+    python bench/throughput.py --threads 2      # both cores
+
+A benchmark prints figures; it asserts nothing. Numbers from a shared machine vary: run
+the three back to back (as here) and compare ratios, not absolute rates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import robotkit  # noqa: F401 - registers the envs
+from robotkit.robots import get_robot
+from robotkit.train.config import TrainConfig
+from robotkit.train.loop import Progress, Trainer
+from robotkit.train.replay import ReplayBuffer
+
+WARMUP = 256
+"""Random steps before the first update (one batch), for every contender."""
+
+
+def robotkit_rate(algo: str, steps: int, threads: int) -> float:
+    """Env steps/s of robotkit ``algo`` after warm-up (setup and checkpoints excluded)."""
+    marks: list[tuple[int, float]] = []
+
+    def record(progress: Progress) -> None:
+        marks.append((progress.step, time.perf_counter()))
+
+    config = TrainConfig(
+        algo=algo,
+        steps=WARMUP + steps,
+        warmup_steps=WARMUP,
+        eval_interval=10**9,
+        checkpoint_interval=10**9,
+        buffer_size=WARMUP + steps + 100,
+        torch_threads=threads,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
+        trainer.run_training()
+    # from the first mark a little past warm-up to the last mark before the end
+    marks = [m for m in marks if m[0] >= WARMUP + 100]
+    (s0, t0), (s1, t1) = marks[0], marks[-2] if len(marks) > 2 else marks[-1]
+    return (s1 - s0) / (t1 - t0)
+
+
+def sb3_rate(steps: int, threads: int) -> float | None:
+    """Env steps/s of Stable-Baselines3 TD3 with the same nets and batch, after warm-up."""
+    try:
+        import gymnasium as gym
+        from stable_baselines3 import TD3
+        from stable_baselines3.common.callbacks import BaseCallback
+        from stable_baselines3.common.noise import NormalActionNoise
+    except ImportError:
+        return None
+
+    class Marks(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.marks: list[tuple[int, float]] = []
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps % 50 == 0:
+                self.marks.append((self.num_timesteps, time.perf_counter()))
+            return True
+
+    torch.set_num_threads(threads)
+    env = gym.make("robotkit/Pendulum-v0")
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=3e-4,
+        buffer_size=WARMUP + steps + 100,
+        learning_starts=WARMUP,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+        policy_kwargs={"net_arch": [256, 256]},
+        seed=0,
+        device="cpu",
+        verbose=0,
+    )
+    callback = Marks()
+    model.learn(total_timesteps=WARMUP + steps, callback=callback)
+    env.close()
+    marks = [m for m in callback.marks if m[0] >= WARMUP + 100]
+    (s0, t0), (s1, t1) = marks[0], marks[-1]
+    return (s1 - s0) / (t1 - t0)
+
+
+def update_and_gru_timing(algo: str, updates: int, threads: int) -> tuple[np.ndarray, float]:
+    """Times (ms) of ``updates`` single updates on a filled replay, and one GRU step (ms)."""
+    from robotkit.agents.policy import build_policy
+    from robotkit.train.loop import make_agent
+
+    torch.set_num_threads(threads)
+    config = TrainConfig(algo=algo).resolved()
+    policy = build_policy(config)
+    rng = np.random.default_rng(0)
+    agent = make_agent(config, policy, rng)
+    spec = get_robot(config.robot)
+    feature_dim = policy.encoder.feature_dim
+    replay = ReplayBuffer(20_000, feature_dim, spec.action_dim)
+    replay.start_episode(np.zeros(feature_dim, np.float32))
+    for t in range(10_000):
+        replay.add(
+            rng.uniform(-1, 1, 1).astype(np.float32),
+            float(rng.normal()),
+            False,
+            rng.standard_normal(feature_dim).astype(np.float32),
+            t % 500 == 499,
+        )
+        if t % 500 == 499:
+            replay.start_episode(rng.standard_normal(feature_dim).astype(np.float32))
+    for step in range(50):
+        agent.update(replay.sample(256, rng), step)
+    times = np.empty(updates)
+    for step in range(updates):
+        start = time.perf_counter()
+        agent.update(replay.sample(256, rng), step)
+        times[step] = time.perf_counter() - start
+
+    observation = torch.zeros(1, spec.observation_dim)
+    state = policy.encoder.initial_state(1)
+    with torch.inference_mode():
+        for _ in range(200):
+            _, state = policy.encoder(policy.normalise(observation), state)
+        start = time.perf_counter()
+        for _ in range(2000):
+            _, state = policy.encoder(policy.normalise(observation), state)
+        encode_ms = (time.perf_counter() - start) / 2000 * 1e3
+    return times * 1e3, encode_ms
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=3000, help="timed steps per contender")
+    parser.add_argument("--updates", type=int, default=1000, help="updates for the p99")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for all")
+    parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
+    args = parser.parse_args()
+
+    print(f"torch {torch.__version__}, {args.threads} thread(s), {args.steps} timed steps each")
+    rates = {
+        "robotkit td3": robotkit_rate("td3", args.steps, args.threads),
+        "robotkit r-td3": robotkit_rate("r-td3", args.steps, args.threads),
+    }
+    sb3 = None if args.no_sb3 else sb3_rate(args.steps, args.threads)
+    if sb3 is not None:
+        rates["SB3 TD3"] = sb3
+    for name, rate in rates.items():
+        print(f"{name:16s} {rate:7.1f} env steps/s (one update per step)")
+    td3 = rates["robotkit td3"]
+    if sb3 is not None:
+        print(f"robotkit td3 / SB3 td3:    {td3 / sb3:5.2f}x   (target >= 3x)")
+    print(f"robotkit r-td3 / td3:      {rates['robotkit r-td3'] / td3:5.2f}x   (target >= 0.8x)")
+
+    period_ms = get_robot("pendulum").control_period_s * 1e3
+    for algo in ("td3", "r-td3"):
+        times, encode_ms = update_and_gru_timing(algo, args.updates, args.threads)
+        line = (
+            f"{algo:6s} update: p50 {np.percentile(times, 50):6.2f} ms, "
+            f"p99 {np.percentile(times, 99):6.2f} ms (control period {period_ms:.0f} ms)"
+        )
+        if algo == "r-td3":
+            step_ms = 1e3 / rates["robotkit r-td3"]
+            line += (
+                f"; GRU step {encode_ms * 1e3:.0f} us = {100 * encode_ms / step_ms:.1f}% "
+                "of an env step (target <= 2%)"
+            )
+        print(line)
+
+
+if __name__ == "__main__":
+    main()

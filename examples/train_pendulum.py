@@ -1,0 +1,58 @@
+"""Train R-TD3 on the pendulum twin for a short budget, then run the trained policy.
+
+    python examples/train_pendulum.py              # ~20k steps: a few minutes on a laptop
+    python examples/train_pendulum.py --steps 2000 # a smoke run
+
+The same as ``robotkit train pendulum --algo r-td3 --steps 20000 --run-dir runs/example``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+
+import robotkit  # noqa: F401 - registers the envs
+from robotkit.agents import load_policy
+from robotkit.train import TrainConfig, train
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--run-dir", type=Path, default=None)
+    args = parser.parse_args()
+    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="robotkit-")) / "pendulum-r-td3"
+
+    config = TrainConfig(
+        robot="pendulum",
+        algo="r-td3",
+        steps=args.steps,
+        warmup_steps=min(2_000, args.steps // 2),
+        eval_interval=max(args.steps // 4, 1),
+        eval_episodes=5,
+    )
+    result = train(config, run_dir, progress=lambda p: print(f"\rstep {p.step}", end=""))
+    print(f"\nlast eval {result.last_eval_mean:.1f} ± {result.last_eval_std:.1f} in {run_dir}")
+
+    # the policy as the exporter sees it: observation and GRU state in, action and state out
+    policy = load_policy(run_dir)
+    env = gym.make("robotkit/Pendulum-v0")
+    observation, _ = env.reset(seed=123)
+    state = policy.initial_state()
+    episode_return, done = 0.0, False
+    while not done:
+        with torch.inference_mode():
+            action, *state = policy(torch.from_numpy(observation).unsqueeze(0), *state)
+        observation, reward, terminated, truncated, _ = env.step(action[0].numpy())
+        episode_return += float(reward)
+        done = terminated or truncated
+    env.close()
+    print(f"one episode with the trained policy: return {episode_return:.1f}")
+
+
+if __name__ == "__main__":
+    main()

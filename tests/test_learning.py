@@ -1,0 +1,64 @@
+"""Slow: R-TD3 and TD3 (and R-DQN on the discrete pendulum) clearly beat a random policy on
+the twin within a small budget. ``pytest -m slow tests/test_learning.py``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from robotkit.envs import env_id_for
+from robotkit.train.config import TrainConfig
+from robotkit.train.loop import EVAL_SEED_OFFSET, train
+
+MARGIN = 700.0
+"""How much better than random the final evaluation must be (random: about -3,400)."""
+
+BUDGETS = {
+    # algo: (steps, warm-up)
+    "td3": (10_000, 2_000),
+    "r-td3": (10_000, 2_000),
+    "r-dqn": (30_000, 2_000),
+}
+
+
+def random_return(discrete: bool, seed: int, episodes: int = 5) -> float:
+    env = gym.make(env_id_for("pendulum", discrete=discrete))
+    env.action_space.seed(seed)
+    returns = []
+    try:
+        for episode in range(episodes):
+            env.reset(seed=seed + EVAL_SEED_OFFSET if episode == 0 else None)
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+                total += float(reward)
+                done = terminated or truncated
+            returns.append(total)
+    finally:
+        env.close()
+    return float(np.mean(returns))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", list(BUDGETS))
+def test_learns_to_beat_a_random_policy(algo: str, tmp_path: Path) -> None:
+    steps, warmup = BUDGETS[algo]
+    config = TrainConfig(
+        algo=algo,
+        steps=steps,
+        warmup_steps=warmup,
+        eval_interval=steps // 2,
+        eval_episodes=5,
+        checkpoint_interval=steps,
+        buffer_size=steps + 100,
+        seed=0,
+    )
+    result = train(config, tmp_path / algo)
+    baseline = random_return(discrete=algo.endswith("dqn"), seed=0)
+    print(f"{algo}: eval {result.last_eval_mean:.0f} vs random {baseline:.0f}")
+    assert result.last_eval_mean > baseline + MARGIN
