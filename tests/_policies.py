@@ -132,16 +132,16 @@ def stand_in(algo: str = "r-td3", **options: object) -> StandInPolicy:
     return policy.eval()
 
 
-def make_policy(algo: str = "r-td3", seed: int = 0) -> torch.nn.Module:
-    """The trainer's policy for ``algo`` on the pendulum with seeded random actor weights
-    (the stand-in where the trainer's package is absent)."""
+def make_policy(algo: str = "r-td3", seed: int = 0, robot: str = "pendulum") -> torch.nn.Module:
+    """The trainer's policy for ``algo`` on ``robot`` with seeded random actor weights
+    (the pendulum stand-in where the trainer's package is absent)."""
     try:
         from robotkit.agents.policy import build_policy
         from robotkit.train.config import TrainConfig
     except ImportError:
         return stand_in(algo, action_dim=5 if algo.endswith("dqn") else 1, seed=seed)
     torch.manual_seed(seed)
-    return build_policy(TrainConfig(algo=algo, seed=seed).resolved()).eval()
+    return build_policy(TrainConfig(robot=robot, algo=algo, seed=seed).resolved()).eval()
 
 
 def make_run_dir(path: Path, algo: str = "r-td3", seed: int = 0) -> Path:

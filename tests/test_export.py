@@ -45,13 +45,15 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return files
 
 
-def _torch_episode_parity(algo: str, path: Path, seed: int = 3) -> tuple[float, int, int]:
+def _torch_episode_parity(
+    algo: str, path: Path, seed: int = 3, robot: str = "pendulum"
+) -> tuple[float, int, int]:
     """Drive the twin with the runtime for one whole episode while the torch policy steps
     beside it on the same observations, each carrying its own state. Returns the largest
     action (or Q-value) gap, the steps, and the number of different discrete actions."""
-    policy = make_policy(algo)
-    runtime = OnnxPolicy(path, robot="pendulum")
-    env = gym.make(env_id_for("pendulum", policy.discrete))
+    policy = make_policy(algo, robot=robot)
+    runtime = OnnxPolicy(path, robot=robot)
+    env = gym.make(env_id_for(robot, policy.discrete))
     state = policy.initial_state(1)
     worst, steps, differing = 0.0, 0, 0
     try:
@@ -82,6 +84,14 @@ def test_runtime_matches_torch_over_a_whole_episode(algo: str, exported: dict[st
     assert steps == 500
     assert worst <= 1e-5
     assert differing == 0
+
+
+def test_quadruped_policy_matches_torch(tmp_path: Path) -> None:
+    result = export_policy(make_policy("ra-td3", robot="quadruped"), tmp_path / "quadruped.onnx")
+    assert (result.info.robot, result.info.action_dim) == ("quadruped", 8)
+    assert result.parity.max_abs <= 1e-5
+    worst, steps, _ = _torch_episode_parity("ra-td3", result.path, robot="quadruped")
+    assert steps == 500 and worst <= 1e-5
 
 
 def test_state_really_carries_the_history(exported: dict[str, Path]) -> None:
