@@ -113,6 +113,24 @@ def pings(device: RemoteDevice, count: int) -> list[float]:
     return [device.ping() * 1e3 for _ in range(count)]
 
 
+def pacing_alone(rate: float, seconds: float) -> tuple[int, int]:
+    """Missed slots of a bare sleep-then-spin loop at ``rate``: what the machine allows
+    before any transport is involved (on a loaded machine this is the real limit)."""
+    from robotkit.devices.remote import sleep_until
+
+    period, steps = 1.0 / rate, int(seconds * rate)
+    slack = max(0.001, 0.05 * period)
+    slot, missed = time.perf_counter() + period, 0
+    for _ in range(steps):
+        if time.perf_counter() > slot + slack:
+            missed += 1
+            slot = time.perf_counter()
+        else:
+            sleep_until(slot)
+        slot += period
+    return missed, steps
+
+
 def rate_ladder(base: str, rates: list[float], seconds: float, stream_ms: float) -> None:
     best_clean, best_tolerant = None, None
     for rate in rates:
@@ -139,6 +157,8 @@ def rate_ladder(base: str, rates: list[float], seconds: float, stream_ms: float)
             f"{dropped:3d}  ack latency p50 {np.median(latencies):.2f} ms p99 "
             f"{np.percentile(latencies, 99):.2f} ms  period error p99 {jitter:.3f} ms"
         )
+        alone, alone_steps = pacing_alone(rate, min(seconds, 5.0))
+        print(f"            pacing alone, no transport: missed {alone}/{alone_steps}")
         if missed == 0:
             best_clean = rate
         if share <= 0.001:
