@@ -6,6 +6,18 @@
 #include "robotkit/framing.h"
 #include "robotkit/pendulum.h"
 #include "robotkit/quadruped.h"
+#include "robotkit/session.h"
+
+namespace {
+struct Hardware : robotkit::PendulumHardware {
+  int32_t read_encoder() override { return 0; }
+  int32_t read_arm() override { return 2048; }
+  void write_servo(double) override {}
+};
+struct Sink : robotkit::Outbox {
+  void send(robotkit::Channel, const uint8_t*, size_t) override {}
+};
+}  // namespace
 
 int main() {
   namespace p = robotkit::protocol;
@@ -40,5 +52,11 @@ int main() {
   robotkit::Console console(settings);
   char reply[robotkit::kConsoleReplySize];
   console.handle_line("show", reply, sizeof reply);
+  Hardware hardware;
+  robotkit::PendulumPort port(hardware);
+  Sink sink;
+  robotkit::Session session(port, sink);
+  session.on_packet(packet, n, 0);
+  session.poll(25000);
   return scheduler.due(0) && robotkit::bits(out.safety) == 0 ? 0 : 1;
 }

@@ -9,10 +9,28 @@
 #include "robotkit/codec.h"
 #include "robotkit/framing.h"
 #include "robotkit/pendulum.h"
+#include "robotkit/session.h"
 
 namespace {
 
 namespace p = robotkit::protocol;
+
+struct NullPendulum : robotkit::PendulumHardware {
+  int32_t encoder = 0;
+  int32_t read_encoder() override { return encoder = (encoder + 7) % 1024; }
+  int32_t read_arm() override { return 2048; }
+  void write_servo(double command) override {
+    if (!(command >= -1.0 && command <= 1.0)) __builtin_trap();
+  }
+};
+
+struct CheckingOutbox : robotkit::Outbox {
+  robotkit::Codec host{p::RobotKind::kPendulum};
+  void send(robotkit::Channel, const uint8_t* data, size_t size) override {
+    robotkit::Packet packet;
+    if (!host.decode(data, size, &packet)) __builtin_trap();  // the board only sends valid packets
+  }
+};
 
 void decode_one(robotkit::Codec& codec, robotkit::PendulumMcu& mcu, const uint8_t* data,
                 size_t size) {
@@ -49,6 +67,13 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   decode_one(quadruped, mcu, data, size);
   robotkit::CalibrationRecord record;
   robotkit::decode_calibration(data, size, p::RobotKind::kPendulum, &record);
+  // as packets to a whole board session (commands, actions, calibration writes)
+  NullPendulum hardware;
+  robotkit::PendulumPort port(hardware);
+  CheckingOutbox outbox;
+  robotkit::Session session(port, outbox);
+  session.on_packet(data, size, 0);
+  session.poll(3000000);
   // as a serial byte stream: frames, COBS, packets
   robotkit::FrameSplitter splitter;
   uint8_t packet[p::kMaxEncodedFrame];
@@ -58,6 +83,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (robotkit::cobs_decode(splitter.frame(), splitter.size(), packet, sizeof packet,
                               &decoded)) {
       decode_one(pendulum, mcu, packet, decoded);
+      session.on_packet(packet, decoded, static_cast<int64_t>(i) * 1000);
+      session.poll(static_cast<int64_t>(i) * 1000 + 500);
     }
   }
   mcu.tick(static_cast<int64_t>(size) * 1000, size > 0 ? data[0] * 4 : 0,

@@ -48,6 +48,10 @@ class ExponentialFilter {
   double value() const { return value_; }
   void set_value(double value) { value_ = value; }
   double alpha() const { return alpha_; }
+  // CONFIGURE: a new coefficient from now on (ignored unless in (0, 1]).
+  void set_alpha(double alpha) {
+    if (valid_alpha(alpha)) alpha_ = alpha;
+  }
   static bool valid_alpha(double alpha) { return alpha > 0.0 && alpha <= 1.0; }
 
  private:

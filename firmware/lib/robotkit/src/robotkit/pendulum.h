@@ -71,6 +71,10 @@ class PendulumMcu {
   PendulumTick tick(int64_t now_us, int32_t encoder, int32_t arm);
 
   double arm_counts_to_angle(int32_t counts) const;
+  void set_filter_alpha(double alpha) {
+    filter_.set_alpha(alpha);
+    config_.filter_alpha = filter_.alpha();
+  }
   double set_point() const { return filter_.value(); }
   SafetyFlag active() const { return active_; }
   uint32_t rejected_actions() const { return rejected_; }

@@ -88,6 +88,10 @@ class QuadrupedMcu {
   void release_servos(int64_t now_us);
   QuadrupedTick tick(int64_t now_us, const QuadrupedReadings& readings);
 
+  void set_filter_alpha(double alpha) {
+    for (ExponentialFilter& f : filters_) f.set_alpha(alpha);
+    config_.filter_alpha = filters_[0].alpha();
+  }
   double to_joint(size_t index, double value) const;
   double to_normalised(size_t index, double angle) const;
   double counts_to_joint(size_t index, int32_t counts) const;

@@ -1,0 +1,188 @@
+// The device side of the protocol, hardware-free: decodes what the host sends, drives one
+// robot's MCU, and writes observations and events. It mirrors the served twin
+// (robotkit/devices/server.py) so the host cannot tell a board from the twin:
+//
+// - two sequence counters (stream: observations; events: ACK, SAFETY_TRIP, ERROR,
+//   CALIBRATION), each from 1, wrapping past 0;
+// - actions before START_EPISODE (or after SAFE_STOP) are answered ERROR bad_action;
+// - START_EPISODE stops the servos for servo_stop_ms, then answers ACK (next_obs_seq = the
+//   episode's first observation) and publishes that observation at once;
+// - the MCU's tick (state derivation and the safety loop) runs every stream period whether
+//   or not the host streams: STREAM only decides whether observations go out;
+// - a safety bit newly raised (SERVO_STOP aside) goes out as SAFETY_TRIP after its
+//   observation;
+// - packets that pass the CRC but name another robot, an unknown message or a bad payload
+//   are answered ERROR; the rest of the rejects are only counted (they cannot be trusted).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+#include "robotkit/calibration.h"
+#include "robotkit/codec.h"
+#include "robotkit/core.h"
+#include "robotkit/pendulum.h"
+#include "robotkit/quadruped.h"
+
+namespace robotkit {
+
+constexpr uint32_t kDefaultStreamPeriodUs = 25000;  // the authors' board
+constexpr uint32_t kMinStreamPeriodUs = 2000;
+constexpr uint32_t kMaxStreamPeriodUs = 1000000;
+constexpr size_t kMaxObservation = 16;
+
+// Where packets go: the glue publishes stream packets on robotkit/<id>/obs and event packets
+// on robotkit/<id>/event (MQTT), or writes both as COBS frames (serial).
+enum class Channel : uint8_t { kStream, kEvent };
+class Outbox {
+ public:
+  virtual void send(Channel channel, const uint8_t* packet, size_t size) = 0;
+
+ protected:
+  ~Outbox() = default;
+};
+
+// Keeps the calibration record across resets (NVS on the board).
+class CalibrationStore {
+ public:
+  virtual bool save(const uint8_t* record, size_t size) = 0;
+
+ protected:
+  ~CalibrationStore() = default;
+};
+
+// One robot's MCU behind its sensors and actuators.
+class RobotPort {
+ public:
+  virtual protocol::RobotKind kind() const = 0;
+  // False: refused (non-finite value, index out of the table); nothing changed.
+  virtual bool apply_action(const float* values, size_t count, int64_t now_us) = 0;
+  virtual bool apply_discrete(uint8_t index, int64_t now_us) = 0;
+  virtual void stop_servos() = 0;
+  virtual void release_servos(int64_t now_us) = 0;
+  virtual void set_filter_alpha(double alpha) = 0;
+  virtual void apply_calibration(const CalibrationRecord& record) = 0;
+  // Samples the sensors, runs the MCU tick, drives the actuators; writes the observation
+  // (observation_dim values) and returns the safety bits to report.
+  virtual SafetyFlag tick(int64_t now_us, double* observation) = 0;
+
+ protected:
+  ~RobotPort() = default;
+};
+
+// --- the two robots' ports, over the few hardware calls the glue implements ------------
+class PendulumHardware {
+ public:
+  virtual int32_t read_encoder() = 0;         // raw absolute encoder count (10 bit)
+  virtual int32_t read_arm() = 0;             // raw arm feedback ADC count (12 bit)
+  virtual void write_servo(double command) = 0;  // normalised, [-1, 1]
+
+ protected:
+  ~PendulumHardware() = default;
+};
+
+class PendulumPort final : public RobotPort {
+ public:
+  PendulumPort(PendulumHardware& hardware, const PendulumMcuConfig& config = PendulumMcuConfig());
+  protocol::RobotKind kind() const override { return protocol::RobotKind::kPendulum; }
+  bool apply_action(const float* values, size_t count, int64_t now_us) override;
+  bool apply_discrete(uint8_t index, int64_t now_us) override;
+  void stop_servos() override;
+  void release_servos(int64_t now_us) override;
+  void set_filter_alpha(double alpha) override { mcu_.set_filter_alpha(alpha); }
+  void apply_calibration(const CalibrationRecord& record) override;
+  SafetyFlag tick(int64_t now_us, double* observation) override;
+  const PendulumMcu& mcu() const { return mcu_; }
+
+ private:
+  PendulumHardware& hardware_;
+  PendulumMcu mcu_;
+  PendulumCalibration calibration_;
+};
+
+class QuadrupedHardware {
+ public:
+  // Fills every field of readings (servo feedback, IMU, position source, battery).
+  virtual void read(QuadrupedReadings& readings) = 0;
+  // Normalised commands in [-1, 1] per servo (trim applied); limp: no PWM at all.
+  virtual void write_servos(const double* commands, bool limp) = 0;
+
+ protected:
+  ~QuadrupedHardware() = default;
+};
+
+class QuadrupedPort final : public RobotPort {
+ public:
+  QuadrupedPort(QuadrupedHardware& hardware,
+                const QuadrupedMcuConfig& config = QuadrupedMcuConfig());
+  protocol::RobotKind kind() const override { return protocol::RobotKind::kQuadruped; }
+  bool apply_action(const float* values, size_t count, int64_t now_us) override;
+  bool apply_discrete(uint8_t, int64_t) override { return false; }  // no discrete table
+  void stop_servos() override;
+  void release_servos(int64_t now_us) override { mcu_.release_servos(now_us); }
+  void set_filter_alpha(double alpha) override { mcu_.set_filter_alpha(alpha); }
+  void apply_calibration(const CalibrationRecord& record) override;
+  SafetyFlag tick(int64_t now_us, double* observation) override;
+  const QuadrupedMcu& mcu() const { return mcu_; }
+
+ private:
+  void drive(bool limp);
+  QuadrupedHardware& hardware_;
+  QuadrupedMcu mcu_;
+  double trim_[kServoCount] = {};
+  double pitch_offset_ = 0.0;
+  double roll_offset_ = 0.0;
+};
+
+// --- the session ------------------------------------------------------------------------
+class Session {
+ public:
+  Session(RobotPort& robot, Outbox& outbox, CalibrationStore* store = nullptr);
+
+  // One packet from the host (an MQTT message, or a frame after COBS decoding).
+  void on_packet(const uint8_t* data, size_t size, int64_t now_us);
+  // Call often (every loop iteration): runs the tick when due, ends the pause.
+  void poll(int64_t now_us);
+  // At boot: the record from NVS (ignored, defaults kept, if it does not check).
+  bool load_calibration(const uint8_t* record, size_t size);
+  // The host is gone (MQTT lost): hold the servos and stop streaming, as SAFE_STOP does.
+  void safe_stop();
+
+  const Codec& codec() const { return codec_; }
+  bool streaming() const { return streaming_; }
+  bool in_episode() const { return episode_; }
+  bool pausing() const { return pausing_; }
+  uint32_t stream_period_us() const { return static_cast<uint32_t>(scheduler_.period_us()); }
+  uint32_t observations_sent() const { return observations_; }
+  uint32_t missed_ticks() const { return scheduler_.missed(); }
+
+ private:
+  void on_action(const Packet& packet, int64_t now_us);
+  void on_command(const Packet& packet, int64_t now_us);
+  void tick_and_publish(int64_t now_us, bool publish);
+  void send_event(protocol::MessageId id, const uint8_t* payload, size_t size, int64_t now_us,
+                  uint8_t safety = 0);
+  void ack(const Packet& packet, protocol::AckStatus status, int64_t now_us);
+  void error(protocol::ErrorCode code, uint8_t message_id, uint32_t seq, const char* text,
+             int64_t now_us);
+  static uint32_t next(uint32_t seq) { return seq + 1 == 0 ? 1 : seq + 1; }
+
+  RobotPort& robot_;
+  Outbox& outbox_;
+  CalibrationStore* store_;
+  Codec codec_;
+  StreamScheduler scheduler_;
+  CalibrationRecord calibration_;
+  uint32_t obs_seq_ = 0;
+  uint32_t event_seq_ = 0;
+  uint32_t ack_seq_ = protocol::kNoAck;
+  uint8_t last_safety_ = 0;
+  bool streaming_ = false;
+  bool episode_ = false;
+  bool pausing_ = false;
+  int64_t pause_until_us_ = 0;
+  uint32_t pause_seq_ = 0;
+  uint32_t observations_ = 0;
+};
+
+}  // namespace robotkit
