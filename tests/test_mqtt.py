@@ -62,6 +62,10 @@ def test_env_over_mqtt_matches_the_in_process_twin(
         local.close()
     assert served.stats.actions == 15
     assert served.stats.episodes == 1
+    deadline = time.monotonic() + 2  # PING, STREAM, START_EPISODE, and SAFE_STOP on close
+    while served.stats.commands < 4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert served.stats.commands == 4
 
 
 def test_discrete_env_over_mqtt(mosquitto: Mosquitto, served: DeviceServer) -> None:

@@ -155,3 +155,9 @@ def test_quadruped_served_over_mqtt(mosquitto: Mosquitto) -> None:
             assert reading.observation.shape == (13,) and reading.ack_seq == 1
         finally:
             device.close()
+
+
+def test_calibrate_needs_a_board() -> None:
+    result = CliRunner().invoke(main, ["calibrate", "pendulum", "--device", "twin", "--yes"])
+    assert result.exit_code == 1
+    assert "calibrate talks to a board" in result.output

@@ -54,6 +54,8 @@ def sim_device(
 
     if (mqtt_url is None) == (serial_path is None):
         raise click.ClickException("give one of --mqtt URL or --serial [PATH]")
+    if mqtt_url is not None:
+        click.echo(f"connecting to the broker of {mqtt_url} (retrying until it answers)", err=True)
     try:
         server, where = open_server(
             robot,
@@ -121,6 +123,11 @@ def calibrate(
         device = make_device(get_robot(robot), device_url)
     except (ValueError, DeviceError) as error:
         raise click.ClickException(str(error)) from None
+    if not hasattr(device, "read_calibration"):
+        device.close()
+        raise click.ClickException(
+            "calibrate talks to a board: give --device mqtt://... or serial://..."
+        )
     try:
         record = CalibrationRecord.from_bytes(device.read_calibration(), robot)  # type: ignore[attr-defined]
         click.echo(f"on the device: {_format(record)}")
