@@ -244,7 +244,7 @@ def test_both_ends_reconnect_after_the_broker_restarts(mosquitto: Mosquitto) -> 
                 device.step(np.zeros(1, np.float32))
             mosquitto.start()  # same port; paho retries with backoff (1 s, doubling to 8 s)
             deadline = time.monotonic() + 15
-            transports = (server.transport, device.transport)
+            transports = (server.transport, device.transport)  # type: ignore[attr-defined]
             while any(t.link_error() for t in transports) and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert server.transport.reconnects == 1  # type: ignore[attr-defined]

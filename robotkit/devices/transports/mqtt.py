@@ -146,7 +146,8 @@ class MqttTransport:
             client.username_pw_set(address.username, address.password)
         if address.tls:
             context = _tls_context(address)
-            _probe_tls(address, context, connect_timeout_s)
+            if not wait_for_broker:
+                _probe_tls(address, context, connect_timeout_s)
             client.tls_set_context(context)
             if address.insecure:
                 client.tls_insecure_set(True)
