@@ -56,9 +56,11 @@ class DDPG(Agent):
         self._clip(self.critic_params)
         self.critic_optimizer.step()
 
+        self.qf.requires_grad_(False)  # backpropagate through the critic, not into it
         actor_loss = -self.qf(batch.features, self.actor(batch.features)).mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
+        self.qf.requires_grad_(True)
         self._clip(self.actor_params)
         self.actor_optimizer.step()
 

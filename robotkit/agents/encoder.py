@@ -169,7 +169,7 @@ class GRUEncoder(nn.Module):
         directory.mkdir(parents=True, exist_ok=True)
         weights = self.weight_arrays()
         digest = _hash_arrays(self.spec, weights)
-        _atomic_write(directory / "encoder.npz", lambda path: np.savez(path, **weights))
+        _atomic_write(directory / "encoder.npz", lambda path: np.savez(path, **weights))  # type: ignore[arg-type]
         card = {
             "format_version": ENCODER_FORMAT_VERSION,
             "kind": "gru",

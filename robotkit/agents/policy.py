@@ -64,6 +64,10 @@ class TorchPolicy(nn.Module):
         run_name: str = "",
     ) -> None:
         super().__init__()
+        self.obs_mean: Tensor
+        self.obs_std: Tensor
+        self.action_scale: Tensor
+        self.action_bias: Tensor
         info = get_algo(algo)
         self.robot = robot.name
         self.algo = algo
@@ -74,8 +78,8 @@ class TorchPolicy(nn.Module):
         self.observation_names = tuple(f.name for f in robot.observation_fields)
         self.encoder_hash = encoder_hash
         self.run_name = run_name
-        self.encoder = encoder
-        self.actor = actor
+        self.encoder: Encoder = encoder
+        self.actor: nn.Module = actor
         self.register_buffer("obs_mean", torch.as_tensor(obs_mean, dtype=torch.float32))
         self.register_buffer("obs_std", torch.as_tensor(obs_std, dtype=torch.float32))
         # Every robot's continuous actions lie in [-1, 1] (RobotSpec), hence scale 1, bias 0;

@@ -79,11 +79,15 @@ class SAC(Agent):
         self._clip(self.critic_params)
         self.critic_optimizer.step()
 
+        self.qf1.requires_grad_(False)  # backpropagate through the critics, not into them
+        self.qf2.requires_grad_(False)
         actions, log_prob = self.actor.sample(batch.features)
         q = torch.min(self.qf1(batch.features, actions), self.qf2(batch.features, actions))
         actor_loss = (alpha * log_prob - q).mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
+        self.qf1.requires_grad_(True)
+        self.qf2.requires_grad_(True)
         self._clip(list(self.actor.parameters()))
         self.actor_optimizer.step()
 

@@ -75,10 +75,11 @@ class TD3(Agent):
 
         self.updates += 1
         if self.updates % c.policy_delay == 0:
-            # the actor's loss also leaves gradients on qf1; its optimiser clears them
+            self.qf1.requires_grad_(False)  # backpropagate through qf1, not into it
             actor_loss = -self.qf1(batch.features, self.actor(batch.features)).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
+            self.qf1.requires_grad_(True)
             self._clip(self.actor_params)
             self.actor_optimizer.step()
             polyak_update(self.online, self.targets, c.tau)

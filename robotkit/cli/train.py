@@ -173,13 +173,14 @@ def train(
                     f"{algo} needs continuous actions; on the discrete env use "
                     + " or ".join(a for a, i in ALGORITHMS.items() if i.discrete)
                 )
-            fields = {_SHAPING[name]: value for name, value in given.items()}
+            fields: dict[str, Any] = {_SHAPING[name]: value for name, value in given.items()}
+            if steps:
+                fields["steps"] = steps
             config = TrainConfig(
                 robot=robot,
                 algo=algo,
                 seed=seed if seed is not None else 0,
                 device=device or "twin",
-                **({"steps": steps} if steps else {}),
                 **fields,
             )
             if run_dir is None:
