@@ -7,10 +7,11 @@ replayed from one twin episode the exported policy drove. The implementations ta
 in rounds so that a noisy machine slows them alike; every step of every round counts in
 the percentiles.
 
-Rows: torch eager (the policy as trained); onnxruntime ``session.run`` with fresh feeds
-(what a plain export gives); ``OnnxPolicy.act`` (robotkit.runtime, checks included) on the
+Rows: torch eager (the policy as trained, under ``inference_mode``, eager torch's fastest,
+and under ``no_grad``); a plain ``torch.onnx.export`` of it run by ``session.run`` with fresh
+feeds (the starting point); ``OnnxPolicy.act`` (robotkit.runtime, checks included) on the
 default graph (one ONNX GRU node per layer), on the GRU written as MatMuls
-(``--gru matmul`` of the exporter) and on the int8 file. Also each file's size and the
+(``export_policy(..., decompose_gru=True)``) and on the int8 file. Also each file's size and the
 time to load it. Targets: OnnxPolicy p50 <= 40 µs, p99 <= 200 µs, >= 5x torch at p50.
 
     python bench/inference.py [--steps 2000] [--rounds 5]
@@ -19,16 +20,18 @@ time to load it. Targets: OnnxPolicy p50 <= 40 µs, p99 <= 200 µs, >= 5x torch 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import onnx
 import torch
 
 from robotkit.agents.policy import build_policy
-from robotkit.export import export_policy
+from robotkit.export import export_policy, policy_graph
 from robotkit.export.onnx_export import episode_observations
 from robotkit.runtime import OnnxPolicy
 from robotkit.train.config import TrainConfig
@@ -36,11 +39,12 @@ from robotkit.train.config import TrainConfig
 Step = Callable[[np.ndarray], object]
 
 
-def torch_eager(policy: torch.nn.Module) -> Step:
+def torch_eager(policy: torch.nn.Module, mode: type = torch.inference_mode) -> Step:
+    """The torch policy stepped as trained; ``inference_mode`` is eager torch's fastest."""
     state = list(policy.initial_state(1))  # type: ignore[operator]
 
     def step(observation: np.ndarray) -> object:
-        with torch.inference_mode():
+        with mode():
             action, *state[:] = policy(torch.from_numpy(observation).unsqueeze(0), *state)
         return action[0].numpy()
 
@@ -108,10 +112,13 @@ def main() -> None:
             "int8": export_policy(policy, Path(directory, "int8.onnx"), quantize="int8"),
         }
         driver = OnnxPolicy(files["gru-op"].path)
+        plain = Path(directory, "plain.onnx")
+        onnx.save(policy_graph(policy, tidy_graph=False), plain)
         observations = episode_observations("pendulum", False, lambda o: (driver.act(o), None))
         steppers: dict[str, Step] = {
             "torch eager": torch_eager(policy),
-            "onnxruntime session.run": plain_session(files["gru-op"].path),
+            "torch eager, no_grad": torch_eager(policy, torch.no_grad),
+            "plain export, session.run": plain_session(plain),
             "OnnxPolicy.act": runtime(files["gru-op"].path),
             "OnnxPolicy.act, GRU as MatMuls": runtime(files["matmul"].path),
             "OnnxPolicy.act, int8": runtime(files["int8"].path),
@@ -126,13 +133,16 @@ def main() -> None:
         torch_p50 = float(np.percentile(np.concatenate(samples["torch eager"]), 50))
         print(
             f"R-TD3 pendulum policy (GRU 3x128 bias-free, actor 256-256, obs 6), one thread, "
-            f"{args.rounds} rounds x {args.steps} steps each"
+            f"{args.rounds} rounds x {args.steps} steps each; load average "
+            f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
         )
-        print(f"{'implementation':34s} {'p50 µs':>8s} {'p99 µs':>8s} {'vs torch':>9s}")
+        header = f"{'implementation':34s} {'p50 µs':>8s} {'p99 µs':>8s} {'vs torch':>9s}"
+        print(f"{header} {'best round p50':>15s}")
         for name, rounds in samples.items():
             pooled = np.concatenate(rounds)
             p50, p99 = np.percentile(pooled, 50), np.percentile(pooled, 99)
-            print(f"{name:34s} {p50:8.1f} {p99:8.1f} {torch_p50 / p50:8.1f}x")
+            best = min(np.percentile(r, 50) for r in rounds)
+            print(f"{name:34s} {p50:8.1f} {p99:8.1f} {torch_p50 / p50:8.1f}x {best:15.1f}")
         print(f"{'file':34s} {'size KiB':>8s} {'load ms':>8s}  {'max |Δaction| vs torch'}")
         for name, result in files.items():
             error = result.parity.max_abs

@@ -183,12 +183,22 @@ def test_a_wrong_observation(policies: dict[str, Path], observation: object, mes
         policy.act(observation)  # type: ignore[arg-type]
 
 
-def test_float64_observations_are_converted(policies: dict[str, Path]) -> None:
+@pytest.mark.parametrize(
+    "observation",
+    [
+        np.full(6, 0.25, np.float64),
+        np.full(6, 0.25, np.dtype(">f4")),  # non-native byte order
+        np.full(12, 0.25, np.float32)[::2],  # a strided view
+        np.full((6, 1), 0.25, np.float32)[:, 0],
+    ],
+)
+def test_other_float_observations_are_converted(
+    policies: dict[str, Path], observation: np.ndarray
+) -> None:
     policy = OnnxPolicy(policies["r-td3"])
-    single = policy.act(np.full(6, 0.25, np.float32))
+    expected = policy.act(np.full(6, 0.25, np.float32))
     policy.reset()
-    double = policy.act(np.full(6, 0.25, np.float64))
-    np.testing.assert_array_equal(single, double)
+    np.testing.assert_array_equal(policy.act(observation), expected)
 
 
 def test_metadata_is_exposed(policies: dict[str, Path]) -> None:

@@ -35,6 +35,7 @@ from robotkit.protocol import (
     MessageId,
     Observation,
     Packet,
+    RobotKind,
     StartEpisode,
     Stream,
 )
@@ -57,7 +58,7 @@ def sleep_until(deadline: float) -> None:
     if remaining > _SPIN_S:
         time.sleep(remaining - _SPIN_S)
     while time.perf_counter() < deadline:
-        pass
+        time.sleep(0)  # spin without holding the GIL: paho's thread must not wait for it
 
 
 @dataclass(frozen=True)
@@ -165,8 +166,16 @@ class RemoteDevice:
                 if error is not None:
                     self._fail(f"{error} (while waiting for {waiting_for})")
                 continue
+            wrong_robot = self.codec.rejected["wrong_robot"]
             packet = self.codec.decode(data)
             if packet is None:
+                if self.codec.rejected["wrong_robot"] > wrong_robot:
+                    kind = RobotKind._value2member_map_.get(data[1], data[1])
+                    name = kind.name.lower() if isinstance(kind, RobotKind) else f"kind {kind}"
+                    raise DeviceError(
+                        f"{self.transport.description} is a {name}, not a {self.spec.name}: "
+                        "check the robot id in the device URL"
+                    )
                 continue
             if isinstance(packet.body, Error):
                 body = packet.body

@@ -263,8 +263,11 @@ class DeviceServer:
     # -- input ---------------------------------------------------------------------------
     def handle(self, data: bytes) -> None:
         """Act on one received packet (bad ones are counted by the codec and dropped)."""
+        wrong_robot = self.codec.rejected["wrong_robot"]
         packet = self.codec.decode(data)
         if packet is None:
+            if self.codec.rejected["wrong_robot"] > wrong_robot:
+                self._error(ErrorCode.WRONG_ROBOT, None, f"this device is a {self.spec.name}")
             return
         body = packet.body
         if isinstance(body, Action | ActionDiscrete):

@@ -8,8 +8,8 @@ the inputs, outputs and metadata a file carries.
 
 Why the legacy TorchScript exporter (``dynamo=False``): it turns ``nn.GRU`` into one ONNX
 ``GRU`` node per layer, which onnxruntime runs faster than any decomposition we measured
-(``bench/inference.py --gru matmul`` shows the alternative) and it exports in a fraction of
-a second, against seconds for the torch.export-based one.
+(``bench/inference.py`` times ``decompose_gru=True`` beside it), and it exports in a
+fraction of a second, against seconds for the torch.export-based one.
 """
 
 from __future__ import annotations
@@ -191,8 +191,13 @@ def policy_graph(
     policy: ExportablePolicy,
     source_run: str | None = None,
     decompose_gru: bool = False,
+    tidy_graph: bool = True,
 ) -> onnx.ModelProto:
-    """``policy`` as one checked ONNX model with robotkit's metadata properties."""
+    """``policy`` as one checked ONNX model with robotkit's metadata properties.
+
+    ``tidy_graph=False`` keeps the graph exactly as ``torch.onnx.export`` wrote it (the
+    bench's "plain export" baseline); :mod:`robotkit.export.tidy` says what tidying does.
+    """
     module = policy if isinstance(policy, nn.Module) else None
     if module is None:
         raise TypeError(f"expected a torch.nn.Module policy, got {type(policy).__name__}")
@@ -216,7 +221,9 @@ def policy_graph(
             )
     finally:
         module.train(was_training)
-    model = tidy(onnx.load_from_string(buffer.getvalue()))
+    model = onnx.load_from_string(buffer.getvalue())
+    if tidy_graph:
+        model = tidy(model)
     model.producer_name = "robotkit"
     model.producer_version = __version__
     model.doc_string = (

@@ -207,6 +207,7 @@ class OnnxPolicy:
             )
         self._observation = np.zeros(observation_shape, np.float32)
         self._observation_shape = observation_shape[1:]
+        self._observation_view = memoryview(self._observation[0])
         action_out = outputs["action"]
         self._action = np.zeros(_concrete(action_out.shape), _NUMPY_DTYPES[action_out.type])
         self._q_values = (
@@ -259,29 +260,24 @@ class OnnxPolicy:
 
     def act(self, observation: np.ndarray) -> Any:
         """The action for ``observation``; advances the recurrent state by one step."""
-        if (
-            type(observation) is not np.ndarray
-            or observation.shape != self._observation_shape
-            or observation.dtype.kind != "f"
-        ):
-            self._check(observation)
-        self._observation[0] = observation
-        # a NaN would poison the recurrent state for the rest of the episode; summing a
-        # short list is several µs cheaper than any numpy reduction at this size
-        if not math.isfinite(sum(self._observation[0].tolist())):
-            self._check_finite()
-        self._run()
-        if self._q_values is not None:
-            return int(self._action[0])
-        return self._action[0].copy()
-
-    def _run(self) -> None:
+        # Copying through a memoryview accepts exactly a float32 vector of the right length
+        # (anything else raises and takes the checking path) and, like the NaN check on a
+        # summed memoryview, costs a fraction of what numpy's machinery costs at this size.
+        try:
+            self._observation_view[:] = observation
+        except (TypeError, ValueError):
+            self._observation[0] = self._checked(observation)
+        if not math.isfinite(sum(self._observation_view)):
+            self._check_finite()  # a NaN would poison the recurrent state for the episode
         fast = self._fast[self._side]
         if fast is not None:
             fast[0].run_with_iobinding(fast[1], self._run_options)
         else:
             self.session.run_with_iobinding(self._bindings[self._side], self._run_options)
         self._side = 1 - self._side
+        if self._q_values is not None:
+            return int(self._action[0])
+        return self._action[0].copy()
 
     def _check_finite(self) -> None:
         values = self._observation[0]
@@ -289,9 +285,9 @@ class OnnxPolicy:
             raise ObservationError(f"observation must be finite, got {values}")
         # else finite values whose sum overflowed: absurd for a robot, but not an error
 
-    def _check(self, observation: Any) -> None:
-        """The slow path of :meth:`act`'s check: a clear error, or return for a fine array
-        (a subclass such as a masked array)."""
+    def _checked(self, observation: Any) -> np.ndarray:
+        """The slow path of :meth:`act`: a clear error, or the array to convert (another
+        float dtype, a non-native byte order)."""
         expected = self._observation_shape
         if not isinstance(observation, np.ndarray):
             raise ObservationError(
@@ -308,6 +304,7 @@ class OnnxPolicy:
             raise ObservationError(
                 f"observation must be a float array (float32), got dtype {observation.dtype}"
             )
+        return observation
 
     # -- inspection ----------------------------------------------------------------------
 
