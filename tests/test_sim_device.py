@@ -15,7 +15,7 @@ from broker import Mosquitto
 from click.testing import CliRunner
 
 from robotkit.cli import main
-from robotkit.devices import make_device
+from robotkit.devices import DeviceError, make_device
 from robotkit.devices.server import ServerThread, open_server
 from robotkit.robots import get_robot
 from robotkit.robots.pendulum import PENDULUM
@@ -161,3 +161,13 @@ def test_calibrate_needs_a_board() -> None:
     result = CliRunner().invoke(main, ["calibrate", "pendulum", "--device", "twin", "--yes"])
     assert result.exit_code == 1
     assert "calibrate talks to a board" in result.output
+
+
+@pytest.mark.broker
+def test_the_wrong_robot_is_named(mosquitto: Mosquitto) -> None:
+    try:
+        server, _ = open_server("quadruped", mqtt_url=mosquitto.url("quad-01"), lockstep=True)
+    except (ImportError, ValueError) as error:
+        pytest.skip(f"quadruped twin not available: {error}")
+    with ServerThread(server), pytest.raises(DeviceError, match="is a quadruped, not a pendulum"):
+        make_device(PENDULUM, mosquitto.url("quad-01"))
