@@ -140,14 +140,18 @@ def test_calibrate_without_a_device_is_one_line(mosquitto: Mosquitto) -> None:
 
 
 @pytest.mark.broker
-def test_quadruped_served_over_mqtt(mosquitto: Mosquitto) -> None:
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real-time"])
+def test_quadruped_served_over_mqtt(mosquitto: Mosquitto, lockstep: bool) -> None:
     try:
         spec = get_robot("quadruped")
-        server, _ = open_server("quadruped", mqtt_url=mosquitto.url("quad-01"), lockstep=True)
+        server, _ = open_server(
+            "quadruped", mqtt_url=mosquitto.url("quad-01"), lockstep=lockstep, stream_period_s=0.01
+        )
     except (ImportError, ValueError) as error:
         pytest.skip(f"quadruped twin not available: {error}")
+    query = "period=0&timeout=5" if lockstep else "period=0.05&timeout=2&servo_stop_ms=0"
     with ServerThread(server):
-        device = make_device(spec, mosquitto.url("quad-01", query="period=0&timeout=5"))
+        device = make_device(spec, mosquitto.url("quad-01", query=query))
         try:
             first = device.reset(seed=0)
             assert first.observation.shape == (13,)

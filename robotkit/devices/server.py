@@ -140,6 +140,10 @@ class _StepwiseRealtime:
 
 
 def realtime_driver(twin: Device) -> RealtimeTwin:
+    """The twin itself where it offers ``apply``/``advance``/``sample`` (the quadruped's),
+    an adapter for the pendulum twin, else one lockstep step per control period."""
+    if all(callable(getattr(twin, name, None)) for name in ("apply", "advance", "sample")):
+        return twin  # type: ignore[return-value]
     if type(twin).__name__ == "PendulumTwin":
         return _PendulumRealtime(twin)
     return _StepwiseRealtime(twin)
