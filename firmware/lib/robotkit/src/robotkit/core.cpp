@@ -48,6 +48,13 @@ double clamp(double value, double low, double high) {
   return value;
 }
 
+double wrap_to_pi(double angle) {
+  if (!is_finite(angle)) return angle;
+  while (angle > kPi) angle -= 2.0 * kPi;
+  while (angle <= -kPi) angle += 2.0 * kPi;
+  return angle;
+}
+
 bool is_finite(double value) {
   // No <cmath> dependence on the bare-metal build; NaN fails the comparison.
   return value == value && value <= 1.7976931348623157e308 && value >= -1.7976931348623157e308;

@@ -104,6 +104,8 @@ double counts_to_angle(int32_t count, int32_t counts_per_rev);
 double apply_discrete_action(double command, double delta);
 
 double clamp(double value, double low, double high);
+// Angle wrapped to (-pi, pi] (for finite input).
+double wrap_to_pi(double angle);
 bool is_finite(double value);
 
 constexpr double kPi = 3.14159265358979323846;

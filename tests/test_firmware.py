@@ -1,0 +1,148 @@
+"""The firmware's native build: host tests under sanitizers, a fixed-budget fuzz run over the
+decoder, a bare-metal cross compile of lib/, and the checks that keep src/ thin and honest.
+
+The boards themselves need the ESP32 toolchain (``pio run``), which CI cannot download; the
+hardware-free logic in firmware/lib is what these tests build, with the system compilers.
+Builds are cached under firmware/build (gitignored) and serialised with a file lock, so two
+pytest processes never race in one build folder.
+"""
+
+from __future__ import annotations
+
+import configparser
+import fcntl
+import re
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FIRMWARE = ROOT / "firmware"
+BUILD = FIRMWARE / "build"
+
+
+@contextmanager
+def build_lock() -> Iterator[None]:
+    BUILD.mkdir(parents=True, exist_ok=True)
+    with (BUILD / ".lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def make(target: str, *variables: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    if shutil.which("make") is None:
+        pytest.skip("make is not installed")
+    with build_lock():
+        return subprocess.run(
+            ["make", "-j1", "-C", str(FIRMWARE), target, f"BUILD={BUILD}", *variables],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+
+
+def need(tool: str) -> None:
+    if shutil.which(tool) is None:
+        pytest.skip(f"{tool} is not installed")
+
+
+def test_message_table_is_generated_from_messages_json() -> None:
+    result = subprocess.run(
+        [sys.executable, str(FIRMWARE / "tools" / "gen_messages.py"), "--check"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_native_suites_pass_under_sanitizers() -> None:
+    need("g++")
+    result = make("test")
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output[-4000:]
+    summary = re.search(r"SUMMARY (\d+) passed, (\d+) failed", output)
+    assert summary is not None and int(summary[2]) == 0, output[-4000:]
+    passed = set(re.findall(r"^PASS (\S+)$", output, re.MULTILINE))
+    for suite in ("core", "pendulum", "quadruped", "codec", "calibration", "session", "console"):
+        assert any(name.startswith(suite + "/") for name in passed), suite
+    # what the issue asks the tests to show, by name
+    for name in (
+        "pendulum/vectors",
+        "quadruped/vectors",
+        "codec/python_packets_decode_and_reencode",
+        "codec/python_rejections_have_the_same_reason",
+        "codec/random_and_truncated_input_never_decodes_wrongly",
+        "pendulum/watchdog_stops_the_servo_when_actions_stop",
+        "session/watchdog_stops_the_servo_when_actions_stop",
+        "pendulum/safety_wins_over_any_action",
+        "quadruped/safety_wins_over_any_action",
+        "session/safety_loop_wins_over_any_action",
+    ):
+        assert name in passed, name
+
+
+def test_decoder_fuzz_run_finds_no_fault() -> None:
+    need("clang++-14")
+    result = make("fuzz", "FUZZ_RUNS=200000")
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output[-4000:]
+    assert "Done 200000 runs" in output, output[-2000:]
+    assert "ERROR: AddressSanitizer" not in output and "runtime error" not in output
+
+
+def test_lib_cross_compiles_for_bare_metal_without_exceptions_or_rtti() -> None:
+    need("arm-none-eabi-g++")
+    result = make("cross")
+    assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
+    assert (BUILD / "cross" / "cross_main.elf").exists()
+
+
+def test_lib_is_hardware_free() -> None:
+    arduino = re.compile(r'#include\s*[<"](Arduino|WiFi|Wire|Preferences|PubSubClient|esp_)')
+    for path in (FIRMWARE / "lib").rglob("*"):
+        if path.suffix in (".h", ".cpp"):
+            assert not arduino.search(path.read_text()), path
+            assert "#ifdef" not in path.read_text(), path
+
+
+def test_platformio_project_is_pinned() -> None:
+    ini = configparser.ConfigParser(interpolation=None)
+    ini.read(FIRMWARE / "platformio.ini")
+    assert re.fullmatch(r"espressif32@\d+\.\d+\.\d+", ini["esp32s2"]["platform"])
+    assert "s2" in ini["esp32s2"]["board"]
+    for dep in ini["esp32s2"]["lib_deps"].split():
+        assert re.search(r"@\d+(\.\d+)+$", dep), dep
+    for robot in ("pendulum", "quadruped"):
+        env = ini[f"env:{robot}"]
+        assert env["extends"] == "esp32s2"
+        assert f"+<{robot}/>" in env["build_src_filter"]
+    native = ini["env:native"]
+    assert re.fullmatch(r"native@\d+\.\d+\.\d+", native["platform"])
+    assert "-Werror" in native["build_flags"] and "-fsanitize=" in native["build_flags"]
+    assert (FIRMWARE / "test" / "test_custom_runner.py").exists()
+    assert (FIRMWARE / ".clang-format").exists()
+
+
+def test_board_glue_is_thin_and_holds_no_credentials() -> None:
+    sources = [p for p in (FIRMWARE / "src").rglob("*") if p.suffix in (".h", ".cpp")]
+    assert sources
+    secret = re.compile(r'(ssid|password|pass|broker)\w*\s*(=|\()\s*"[^"]+"', re.IGNORECASE)
+    for path in sources:
+        text = path.read_text()
+        assert not secret.search(text), f"{path}: a credential in source"
+        assert "#ifdef" not in text and "#if defined" not in text, f"{path}: #ifdef"
+    board = (FIRMWARE / "src" / "common" / "board.cpp").read_text()
+    assert "WiFi.setSleep(false)" in board
+    for robot in ("pendulum", "quadruped"):
+        main = (FIRMWARE / "src" / robot / "main.cpp").read_text()
+        assert len(main.splitlines()) < 150, f"{robot}/main.cpp is not thin"
