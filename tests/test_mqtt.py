@@ -207,7 +207,7 @@ def test_status_is_retained_with_last_will(mosquitto: Mosquitto) -> None:
         device.close()
 
 
-def test_bad_urls_are_clear() -> None:
+def test_bad_urls_are_clear(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match="robot-id"):
         MqttAddress.parse("mqtt://127.0.0.1:1883/")
     with pytest.raises(ValueError, match="unknown device URL parameter"):
@@ -215,6 +215,9 @@ def test_bad_urls_are_clear() -> None:
     address = MqttAddress.parse("mqtts://u%40x:p%3Aw@broker.local/pendulum-02?ca=/tmp/ca.pem")
     assert (address.username, address.password, address.port) == ("u@x", "p:w", 8883)
     assert address.tls and address.ca_file == "/tmp/ca.pem"
+    monkeypatch.setenv("ROBOTKIT_MQTT_PASSWORD", "from-env")
+    assert MqttAddress.parse("mqtt://robot@h/p-01").password == "from-env"
+    assert MqttAddress.parse("mqtt://h/p-01").password is None
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for a test certificate")

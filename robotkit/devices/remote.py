@@ -384,13 +384,14 @@ def make_serial_device(spec: RobotSpec, url: str, discrete: bool, **options: Any
     from robotkit.devices.transports.serial import BAUD_RATE, SerialTransport
 
     parts = urlparse(url)
-    if not parts.path:
+    path = parts.netloc + parts.path  # serial:///dev/ttyACM0, or serial://COM3 on Windows
+    if not path:
         raise ValueError(f"bad serial device URL {url!r}: use serial:///dev/ttyACM0")
     query = {key: values[-1] for key, values in parse_qs(parts.query).items()}
     baud = int(query.pop("baud", BAUD_RATE))
     settings = RemoteOptions.build(query, options)
     try:
-        transport = SerialTransport.open(parts.path, baud)
+        transport = SerialTransport.open(path, baud)
     except OSError as error:
         raise DeviceError(str(error)) from None
     return RemoteDevice(spec, transport, discrete, settings)

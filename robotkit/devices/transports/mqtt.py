@@ -10,6 +10,7 @@ backoff; received packets wait in a queue for :meth:`MqttTransport.receive`.
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import socket
 import ssl
@@ -25,13 +26,17 @@ from robotkit.protocol.messages import QOS_OF_TOPIC, TOPIC_OF, MessageId
 
 Role = Literal["host", "device"]
 
+PASSWORD_VARIABLE = "ROBOTKIT_MQTT_PASSWORD"
+"""Password for a URL that names a user but no password (keeps it out of command lines)."""
+
 _SUBSCRIBES = {"host": ("obs", "event", "status"), "device": ("action", "cmd")}
 _LOST = b""  # queued when the connection drops, to wake a waiting receive()
 
 
 @dataclass(frozen=True)
 class MqttAddress:
-    """Where a robot is on MQTT: parsed from ``mqtt[s]://[user:pass@]host[:port]/robot-id``."""
+    """Where a robot is on MQTT: parsed from ``mqtt[s]://[user[:pass]@]host[:port]/robot-id``
+    (a user without password takes it from ``$ROBOTKIT_MQTT_PASSWORD``)."""
 
     host: str
     port: int
@@ -68,7 +73,13 @@ class MqttAddress:
             port=port,
             robot_id=robot_id,
             username=unquote(parts.username) if parts.username else None,
-            password=unquote(parts.password) if parts.password else None,
+            password=(
+                unquote(parts.password)
+                if parts.password
+                else os.environ.get(PASSWORD_VARIABLE)
+                if parts.username
+                else None
+            ),
             tls=tls,
             ca_file=query.get("ca"),
             insecure=query.get("insecure", "0") not in ("0", "", "false"),
