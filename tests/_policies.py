@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import torch
 from torch import nn
+
+if TYPE_CHECKING:
+    from robotkit.agents.policy import TorchPolicy
 
 ALGO_STATES: dict[str, tuple[str, ...]] = {
     "td3": (),
@@ -28,6 +32,11 @@ ALGO_STATES: dict[str, tuple[str, ...]] = {
 
 class StandInPolicy(nn.Module):
     """A deterministic one-step policy with the trainer's interface (see module docstring)."""
+
+    observation_mean: torch.Tensor
+    observation_std: torch.Tensor
+    action_scale: torch.Tensor
+    action_bias: torch.Tensor
 
     def __init__(
         self,
@@ -132,14 +141,15 @@ def stand_in(algo: str = "r-td3", **options: object) -> StandInPolicy:
     return policy.eval()
 
 
-def make_policy(algo: str = "r-td3", seed: int = 0, robot: str = "pendulum") -> torch.nn.Module:
+def make_policy(algo: str = "r-td3", seed: int = 0, robot: str = "pendulum") -> TorchPolicy:
     """The trainer's policy for ``algo`` on ``robot`` with seeded random actor weights
     (the pendulum stand-in where the trainer's package is absent)."""
     try:
         from robotkit.agents.policy import build_policy
         from robotkit.train.config import TrainConfig
     except ImportError:
-        return stand_in(algo, action_dim=5 if algo.endswith("dqn") else 1, seed=seed)
+        stand = stand_in(algo, action_dim=5 if algo.endswith("dqn") else 1, seed=seed)
+        return cast("TorchPolicy", stand)
     torch.manual_seed(seed)
     return build_policy(TrainConfig(robot=robot, algo=algo, seed=seed).resolved()).eval()
 

@@ -11,7 +11,7 @@ import numpy as np
 import onnx
 import pytest
 import torch
-from _policies import make_policy, make_run_dir
+from _policies import make_policy, make_run_dir, stand_in
 from click.testing import CliRunner
 
 from robotkit.cli import main
@@ -177,6 +177,23 @@ def test_graph_is_one_checked_model_with_robotkit_metadata(exported: dict[str, P
     assert metadata["encoder_hash"]
     assert "normalisation" in metadata and "observation_layout" in metadata
     assert "source_run" in metadata
+
+
+@pytest.mark.parametrize("algo", ["r-td3", "ra-td3"])
+def test_action_scale_and_bias_stay_in_the_graph(algo: str, tmp_path: Path) -> None:
+    """A policy whose action scale and bias are not 1 and 0 (the contract's stand-in,
+    built from plain torch modules) keeps them in the graph, and RA's previous action
+    stays in policy units while the emitted action is scaled."""
+    policy = stand_in(algo)
+    result = export_policy(policy, tmp_path / f"{algo}.onnx")
+    assert result.parity.max_abs <= 1e-5
+    ops = [node.op_type for node in onnx.load(result.path).graph.node]
+    assert "Mul" in ops and "Add" in ops
+    runtime = OnnxPolicy(result.path)
+    action = runtime.act(np.zeros(6, np.float32))
+    if algo == "ra-td3":
+        unit = runtime.state["previous_action"][0]
+        np.testing.assert_allclose(action, unit * 0.9 + 0.05, atol=1e-6)
 
 
 def test_decomposed_gru_matches_the_gru_operator(tmp_path: Path) -> None:

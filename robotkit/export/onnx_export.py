@@ -211,7 +211,7 @@ def policy_graph(
             torch.onnx.export(
                 graph_module,
                 example,
-                buffer,
+                buffer,  # type: ignore[arg-type]  # the TorchScript exporter takes files
                 input_names=["observation", *policy.state_names],
                 output_names=_output_names(policy),
                 dynamic_axes=_batch_axes(policy),

@@ -264,7 +264,7 @@ class OnnxPolicy:
         # (anything else raises and takes the checking path) and, like the NaN check on a
         # summed memoryview, costs a fraction of what numpy's machinery costs at this size.
         try:
-            self._observation_view[:] = observation
+            self._observation_view[:] = observation  # type: ignore[call-overload]
         except (TypeError, ValueError):
             self._observation[0] = self._checked(observation)
         if not math.isfinite(sum(self._observation_view)):
