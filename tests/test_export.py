@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from robotkit.cli import main
 from robotkit.envs import env_id_for
-from robotkit.export import export_policy, export_run, policy_graph
+from robotkit.export import ExportError, export_policy, export_run, policy_graph
 from robotkit.runtime import OnnxPolicy, open_session
 
 CONTINUOUS = ("td3", "r-td3", "ra-td3", "stack-td3", "sac", "ddpg")
@@ -213,6 +213,25 @@ def test_int8_reports_the_action_error_it_costs(tmp_path: Path) -> None:
     ops = {node.op_type for node in onnx.load(result.path).graph.node}
     assert ops & {"MatMulInteger", "DynamicQuantizeLinear"}
     OnnxPolicy(result.path, robot="pendulum").act(np.zeros(6, np.float32))
+
+
+def test_an_export_that_disagrees_with_torch_is_not_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import robotkit.export.onnx_export as exporter
+
+    def broken(model: onnx.ModelProto) -> onnx.ModelProto:
+        for tensor in model.graph.initializer:  # corrupt the observation normalisation
+            if tensor.name.endswith("obs_std"):
+                tensor.CopyFrom(
+                    onnx.numpy_helper.from_array(np.full(6, 3.0, np.float32), tensor.name)
+                )
+        return model
+
+    monkeypatch.setattr(exporter, "tidy", broken)
+    with pytest.raises(ExportError, match="disagrees with the torch policy"):
+        export_policy(make_policy("td3"), tmp_path / "broken.onnx")
+    assert not (tmp_path / "broken.onnx").exists()
 
 
 def test_unknown_quantisation_is_refused(tmp_path: Path) -> None:

@@ -28,7 +28,7 @@ def _kib(size: int) -> str:
     "--checkpoint",
     default="latest",
     show_default=True,
-    help="'latest' or a checkpoint folder name of the run (step_00010000).",
+    help="'latest' or a checkpoint folder name of the run (step_000010000).",
 )
 @click.option(
     "--quantize",

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from robotkit.export.onnx_export import (
     OPSET,
+    PARITY_TOLERANCE,
     QUANTIZATIONS,
     ActionError,
+    ExportError,
     ExportResult,
     export_policy,
     export_run,
@@ -24,8 +26,10 @@ from robotkit.export.onnx_export import (
 
 __all__ = [
     "OPSET",
+    "PARITY_TOLERANCE",
     "QUANTIZATIONS",
     "ActionError",
+    "ExportError",
     "ExportResult",
     "export_policy",
     "export_run",

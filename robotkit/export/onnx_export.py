@@ -43,8 +43,16 @@ if TYPE_CHECKING:
 OPSET = 17
 """ONNX opset of exported graphs (onnxruntime 1.17, the oldest we support, reads up to 20)."""
 
+PARITY_TOLERANCE = 1e-4
+"""Largest onnxruntime-vs-torch gap an export accepts, relative to the actions' scale (the
+float32 rounding of a one-step graph stays near 1e-7; the tests hold exports to 1e-5)."""
+
 QUANTIZATIONS = ("int8",)
 """Values of ``quantize``: onnxruntime dynamic quantisation of the weights to int8."""
+
+
+class ExportError(ValueError):
+    """The exported graph does not compute what the torch policy computes."""
 
 
 class ExportablePolicy(Protocol):
@@ -76,6 +84,8 @@ class ActionError:
     """Mean absolute difference of an action entry (discrete: of a Q-value)."""
     differing_actions: int
     """Discrete policies: steps at which the chosen action differs (else 0)."""
+    reference_max: float = 1.0
+    """Largest absolute value the first policy produced (the scale of the errors)."""
 
     def describe(self) -> str:
         text = f"max |Δ| {self.max_abs:.3g}, mean |Δ| {self.mean_abs:.3g} over {self.steps} steps"
@@ -419,14 +429,18 @@ def episode_observations(
 
 def compare(first: Any, second: Any, observations: np.ndarray, discrete: bool) -> ActionError:
     """Step both policies over ``observations`` (state carried) and measure the gap."""
-    gaps, differing = [], 0
+    gaps, differing, largest = [], 0, 0.0
     for observation in observations:
         action_a, values_a = first(observation)
         action_b, values_b = second(observation)
-        gaps.append(np.abs(np.asarray(values_a, np.float64) - np.asarray(values_b, np.float64)))
+        reference = np.asarray(values_a, np.float64)
+        gaps.append(np.abs(reference - np.asarray(values_b, np.float64)))
+        largest = max(largest, float(np.abs(reference).max()))
         differing += int(discrete and action_a != action_b)
     stacked = np.stack(gaps)
-    return ActionError(len(observations), float(stacked.max()), float(stacked.mean()), differing)
+    return ActionError(
+        len(observations), float(stacked.max()), float(stacked.mean()), differing, largest
+    )
 
 
 # -- the entry points ----------------------------------------------------------------------
@@ -468,6 +482,11 @@ def export_policy(
             observations,
             policy.discrete,
         )
+        if parity.max_abs > PARITY_TOLERANCE * max(1.0, parity.reference_max):
+            raise ExportError(
+                f"the exported graph disagrees with the torch policy ({parity.describe()}); "
+                f"{path} was not written"
+            )
         quantization_error = None
         data = float_bytes
         if quantize == "int8":
