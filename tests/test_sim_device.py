@@ -175,3 +175,52 @@ def test_the_wrong_robot_is_named(mosquitto: Mosquitto) -> None:
         pytest.skip(f"quadruped twin not available: {error}")
     with ServerThread(server), pytest.raises(DeviceError, match="is a quadruped, not a pendulum"):
         make_device(PENDULUM, mosquitto.url("quad-01"))
+
+
+class _Loopback:
+    """An in-memory transport: what a test injects instead of a broker or a line."""
+
+    description = "loopback"
+
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+
+    def send(self, packet: bytes) -> None:
+        self.sent.append(packet)
+
+    def receive(self, timeout: float) -> bytes | None:
+        return None
+
+    def link_error(self) -> str | None:
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real-time"])
+def test_valid_crc_packets_with_random_content_never_crash_the_server(lockstep: bool) -> None:
+    from robotkit.devices.server import DeviceServer
+    from robotkit.devices.twin import make_twin
+    from robotkit.protocol import Codec, MessageId, RobotKind, StartEpisode, crc16
+
+    transport = _Loopback()
+    server = DeviceServer(make_twin(PENDULUM, "twin", False), transport, lockstep=lockstep)
+    codec = Codec(RobotKind.PENDULUM)
+    rng = np.random.default_rng(4)
+    ids = [m.value for m in MessageId] + [0, 0x7F, 0xFF]
+    try:
+        server.handle(codec.encode(StartEpisode(0), seq=1))
+        for seq in range(2, 1500):
+            payload = rng.integers(0, 256, rng.integers(0, 40)).astype(np.uint8).tobytes()
+            kind = 1 if rng.random() < 0.95 else int(rng.integers(0, 4))
+            raw = bytes([1, kind, int(rng.choice(ids)), 0]) + seq.to_bytes(4, "little")
+            raw += b"\xff" * 4 + bytes(8) + len(payload).to_bytes(2, "little") + bytes(2)
+            raw += payload
+            server.handle(raw + crc16(raw).to_bytes(2, "little"))  # header right, body random
+    finally:
+        server.close()
+    assert server.codec.accepted > 50
+    assert server.codec.rejected_total > 500
+    replies = [codec.decode(packet) for packet in transport.sent]
+    assert all(reply is not None for reply in replies)  # everything it said was well formed

@@ -54,6 +54,8 @@ from robotkit.protocol import (
 TRIP_BITS = int(SafetyFlag(0x7F) & ~SafetyFlag.SERVO_STOP)
 DEFAULT_STREAM_PERIOD_S = 0.025
 """The authors' board streams every 25 ms."""
+MAX_SERVO_STOP_MS = 60_000
+"""A longer servo stop is refused (BAD_VALUE): no host can park a board for days."""
 MIN_STREAM_PERIOD_US = 2000
 MAX_STREAM_PERIOD_US = 1_000_000
 
@@ -321,6 +323,9 @@ class DeviceServer:
     def _on_command(self, packet: Packet) -> None:
         body = packet.body
         if isinstance(body, StartEpisode):
+            if body.servo_stop_ms > MAX_SERVO_STOP_MS:
+                self._ack(packet, AckStatus.BAD_VALUE)
+                return
             self._ack_seq = NO_ACK
             self._last_safety = 0
             self._episode = False
