@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -265,6 +267,15 @@ def test_random_serial_stream_never_crashes() -> None:
     assert framer.rejected_total + codec.rejected_total > 0
 
 
-def test_protocol_imports_without_torch_or_paho() -> None:
-    module = importlib.import_module("robotkit.protocol")
-    assert module.table()["protocol"] == "robotkit"
+def test_protocol_and_remote_devices_import_light() -> None:
+    """The protocol, the remote device and the CLI module import neither torch nor MuJoCo
+    (nor paho or pyserial until a transport is opened)."""
+    code = (
+        "import sys, robotkit.protocol, robotkit.devices.remote, robotkit.calibration, "
+        "robotkit.cli.device; "
+        "print(sorted(m for m in ('torch', 'mujoco', 'paho', 'serial') if m in sys.modules))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+    assert importlib.import_module("robotkit.protocol").table()["protocol"] == "robotkit"
