@@ -4,7 +4,8 @@
 #   make test         build and run every suite (g++, -Werror, ASan + UBSan)
 #   make fuzz         build and run the decoder fuzzer for FUZZ_RUNS inputs (clang-14)
 #   make cross        compile and link lib/ for a Cortex-M4 (arm-none-eabi-g++, no exceptions/RTTI)
-#   make all          the three above
+#   make console-host the provisioning console on stdin/stdout (for the flash tests)
+#   make all          test, fuzz and cross
 #
 # Objects go to $(BUILD) (default firmware/build, gitignored) so reruns only rebuild what
 # changed. Keep -j1 on shared machines.
@@ -39,7 +40,7 @@ CROSS_FLAGS := $(COMMON) -mcpu=cortex-m4 -mthumb -mfloat-abi=soft -Os -fno-excep
                -ffunction-sections -fdata-sections
 CROSS_LIB_OBJ := $(patsubst $(LIB_DIR)/robotkit/%.cpp,$(BUILD)/cross/lib/%.o,$(LIB_SRC))
 
-.PHONY: all test fuzz cross clean
+.PHONY: all test fuzz cross console-host clean
 all: test fuzz cross
 
 test: $(BUILD)/native/runner
@@ -76,6 +77,12 @@ $(BUILD)/cross/cross_main.elf: $(CROSS_LIB_OBJ) check/cross_main.cpp
 $(BUILD)/cross/lib/%.o: $(LIB_DIR)/robotkit/%.cpp $(LIB_HDR)
 	@mkdir -p $(dir $@)
 	$(CROSS_CXX) $(CROSS_FLAGS) -c -o $@ $<
+
+# The provisioning console on stdin/stdout (tests/test_firmware_flash.py drives it).
+console-host: $(BUILD)/native/console_host
+
+$(BUILD)/native/console_host: $(NATIVE_LIB_OBJ) check/console_host.cpp
+	$(CXX) $(NATIVE_FLAGS) -o $@ $^
 
 clean:
 	rm -rf $(BUILD)

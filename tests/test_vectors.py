@@ -245,3 +245,16 @@ def test_quadruped_mcu_vectors(case: dict[str, Any]) -> None:
 
 def test_quadruped_default_config_is_the_boards() -> None:
     assert quadruped_config(QUADRUPED_CASES["default_config"]) == QuadrupedMcuConfig()
+
+
+@pytest.mark.parametrize("case", QUADRUPED_CASES["cases"][:3], ids=lambda case: case["name"])
+def test_the_quadruped_twins_virtual_mcu_passes_the_vectors(case: dict[str, Any]) -> None:
+    from robotkit.devices.twin.quadruped import QuadrupedTwin
+
+    twin = QuadrupedTwin(mcu_config=quadruped_config(case["config"]))
+    try:
+        if twin.mcu_config != quadruped_config(case["config"]):
+            pytest.skip("this twin's realism changes the feedback resolution")
+        run_quadruped_case(twin.mcu, case, QUADRUPED_CASES["tolerance"])
+    finally:
+        twin.close()

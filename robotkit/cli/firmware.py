@@ -1,0 +1,240 @@
+"""``robotkit flash``: build and upload the firmware, then provision the board over serial.
+
+Uploading needs PlatformIO (``pio``); provisioning speaks the firmware's console
+(``firmware/lib/robotkit/src/robotkit/console.h``): one ``set KEY VALUE`` line per setting,
+then ``save`` (the board writes NVS) and ``reboot``. Credentials go from the command line
+(or a hidden prompt, or the environment) straight to the board: they are never written to a
+file, and the board never echoes a password back.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+from urllib.parse import urlsplit
+
+import click
+
+ROBOTS = ("pendulum", "quadruped")
+DEFAULT_MQTT_PORT = 1883
+REPLY_TIMEOUT_S = 3.0
+"""How long the console may take to answer one line."""
+
+
+class ProvisioningError(RuntimeError):
+    """The board refused a setting or did not answer."""
+
+
+@dataclass(frozen=True)
+class Provisioning:
+    """What ``robotkit flash`` writes into the board's NVS."""
+
+    wifi_ssid: str
+    """The WiFi network's name (at most 32 bytes)."""
+    wifi_password: str
+    """WPA2 passphrase (8 to 63 characters), empty for an open network."""
+    broker_host: str
+    """MQTT broker host name or IPv4 address."""
+    broker_port: int
+    """MQTT broker port."""
+    robot_id: str
+    """The board's id: its topics are robotkit/<robot-id>/..."""
+    mqtt_user: str = ""
+    """MQTT user name, if the broker wants one."""
+    mqtt_password: str = ""
+    """MQTT password, if the broker wants one."""
+
+    def lines(self) -> list[tuple[str, str]]:
+        """(console line, how to name it in messages): secrets never appear in the second."""
+        lines = [
+            (f"set wifi_ssid {self.wifi_ssid}", "wifi_ssid"),
+            (f"set wifi_password {self.wifi_password}", "wifi_password"),
+            (f"set broker {self.broker_host}:{self.broker_port}", "broker"),
+            (f"set mqtt_user {self.mqtt_user}", "mqtt_user"),
+            (f"set mqtt_password {self.mqtt_password}", "mqtt_password"),
+            (f"set robot_id {self.robot_id}", "robot_id"),
+            ("save", "save"),
+        ]
+        return lines
+
+
+def parse_broker(text: str) -> tuple[str, int, str, str]:
+    """``host``, ``host:port`` or ``mqtt://[user:password@]host[:port][/...]`` to
+    (host, port, user, password)."""
+    url = urlsplit(text if "://" in text else f"mqtt://{text}")
+    if url.scheme not in ("mqtt", "tcp") or not url.hostname:
+        raise ValueError(f"broker must be host[:port] or mqtt://host[:port], got {text!r}")
+    try:
+        port = url.port or DEFAULT_MQTT_PORT
+    except ValueError as error:
+        raise ValueError(f"bad broker port in {text!r}") from error
+    return url.hostname, port, url.username or "", url.password or ""
+
+
+class LineLink(Protocol):
+    """A text line link to the board's console (a serial port; a pipe in tests)."""
+
+    def write_line(self, line: str) -> None: ...
+
+    def read_line(self, timeout_s: float) -> str | None: ...
+
+
+class SerialLineLink:
+    """The console over a pyserial port."""
+
+    def __init__(self, port: str, open_timeout_s: float = 15.0) -> None:
+        import serial  # pyserial; imported here so ``robotkit --help`` stays light
+
+        deadline = time.monotonic() + open_timeout_s
+        while True:  # after an upload the S2's USB port re-enumerates: wait for it
+            try:
+                self._serial = serial.Serial(port, 115200, timeout=0.1)
+                break
+            except serial.SerialException as error:
+                if time.monotonic() > deadline:
+                    raise ProvisioningError(f"cannot open {port}: {error}") from None
+                time.sleep(0.5)
+        self._buffer = b""
+
+    def write_line(self, line: str) -> None:
+        self._serial.write(line.encode("utf-8") + b"\n")
+        self._serial.flush()
+
+    def read_line(self, timeout_s: float) -> str | None:
+        deadline = time.monotonic() + timeout_s
+        while b"\n" not in self._buffer:
+            if time.monotonic() > deadline:
+                return None
+            self._buffer += self._serial.read(256)
+        line, _, self._buffer = self._buffer.partition(b"\n")
+        return line.decode("utf-8", "replace").strip()
+
+    def close(self) -> None:
+        self._serial.close()
+
+
+def _answer(link: LineLink, timeout_s: float) -> str:
+    """The next console reply (OK/ERR), skipping the boot banner and other output."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        line = link.read_line(max(0.0, deadline - time.monotonic()))
+        if line is None:
+            raise ProvisioningError("the board did not answer (is it running robotkit firmware?)")
+        if line.startswith(("OK", "ERR")):
+            return line
+
+
+def provision(link: LineLink, settings: Provisioning, reboot: bool = True) -> None:
+    """Write the settings through the console; raises ProvisioningError on a refusal."""
+    link.write_line("")  # ends any half-typed line
+    link.write_line("version")
+    _answer(link, REPLY_TIMEOUT_S * 3)  # the first answer may wait for the boot banner
+    for line, name in settings.lines():
+        reply = _answer_to(link, line)
+        if reply.startswith("ERR"):
+            raise ProvisioningError(f"the board refused {name}: {reply[4:]}")
+    if reboot:
+        link.write_line("reboot")
+
+
+def _answer_to(link: LineLink, line: str) -> str:
+    link.write_line(line)
+    return _answer(link, REPLY_TIMEOUT_S)
+
+
+def upload(robot: str, port: str, project_dir: Path) -> None:
+    """``pio run -e ROBOT -t upload`` for the board on ``port``."""
+    pio = shutil.which("pio") or shutil.which("platformio")
+    if pio is None:
+        raise click.ClickException(
+            "PlatformIO (pio) is not installed: pip install platformio, "
+            "or pass --no-upload to only provision a board that is already flashed"
+        )
+    if not (project_dir / "platformio.ini").exists():
+        raise click.ClickException(f"no platformio.ini in {project_dir} (use --project-dir)")
+    command = [pio, "run", "-d", str(project_dir), "-e", robot, "-t", "upload"]
+    result = subprocess.run([*command, "--upload-port", port], check=False)
+    if result.returncode != 0:
+        raise click.ClickException(f"pio run failed with status {result.returncode}")
+
+
+def default_project_dir() -> Path:
+    return Path(__file__).resolve().parents[2] / "firmware"
+
+
+@click.command()
+@click.argument("robot", type=click.Choice(ROBOTS))
+@click.option("--port", required=True, help="The board's serial port, e.g. /dev/ttyACM0.")
+@click.option("--wifi-ssid", required=True, help="WiFi network name.")
+@click.option(
+    "--wifi-password",
+    envvar="ROBOTKIT_WIFI_PASSWORD",
+    default=None,
+    help="WiFi passphrase; asked for (hidden) when not given. Env: ROBOTKIT_WIFI_PASSWORD.",
+)
+@click.option("--broker", required=True, help="MQTT broker: host[:port] or mqtt://host[:port].")
+@click.option("--robot-id", required=True, help="The board's id (topics robotkit/<id>/...).")
+@click.option("--mqtt-user", default="", help="MQTT user name, if the broker needs one.")
+@click.option(
+    "--mqtt-password",
+    envvar="ROBOTKIT_MQTT_PASSWORD",
+    default="",
+    help="MQTT password. Env: ROBOTKIT_MQTT_PASSWORD.",
+)
+@click.option("--no-upload", is_flag=True, help="Only provision a board already flashed.")
+@click.option(
+    "--project-dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="The PlatformIO project (default: the firmware/ folder next to this package).",
+)
+def flash(
+    robot: str,
+    port: str,
+    wifi_ssid: str,
+    wifi_password: str | None,
+    broker: str,
+    robot_id: str,
+    mqtt_user: str,
+    mqtt_password: str,
+    no_upload: bool,
+    project_dir: Path | None,
+) -> None:
+    """Flash ROBOT's firmware onto the board at --port and provision WiFi, broker and id."""
+    try:
+        host, broker_port, url_user, url_password = parse_broker(broker)
+    except ValueError as error:
+        raise click.ClickException(str(error)) from None
+    if wifi_password is None:
+        wifi_password = click.prompt(
+            "WiFi password (empty for an open network)",
+            default="",
+            hide_input=True,
+            show_default=False,
+        )
+    settings = Provisioning(
+        wifi_ssid=wifi_ssid,
+        wifi_password=wifi_password or "",
+        broker_host=host,
+        broker_port=broker_port,
+        robot_id=robot_id,
+        mqtt_user=mqtt_user or url_user,
+        mqtt_password=mqtt_password or url_password or os.environ.get("ROBOTKIT_MQTT_PASSWORD", ""),
+    )
+    if not no_upload:
+        upload(robot, port, project_dir or default_project_dir())
+    link = None
+    try:
+        link = SerialLineLink(port)
+        provision(link, settings)
+    except ProvisioningError as error:
+        raise click.ClickException(str(error)) from None
+    finally:
+        if link is not None:
+            link.close()
+    click.echo(f"{robot} board on {port} provisioned as {robot_id}, broker {host}:{broker_port}")
