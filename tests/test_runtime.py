@@ -209,3 +209,14 @@ def test_metadata_is_exposed(policies: dict[str, Path]) -> None:
     assert set(policy.info.normalisation) == {"mean", "std"}
     assert policy.metadata["encoder_hash"].startswith("sha256:")
     assert "r-dqn" in repr(policy)
+
+
+def test_public_binding_path_gives_the_same_actions(policies: dict[str, Path]) -> None:
+    """The runtime calls onnxruntime's wrapped session directly for speed; the public
+    ``run_with_iobinding`` it falls back to computes the same steps."""
+    fast, public = OnnxPolicy(policies["r-td3"]), OnnxPolicy(policies["r-td3"])
+    public._fast = [None, None]
+    generator = np.random.default_rng(0)
+    for _ in range(5):
+        observation = generator.uniform(-1, 1, 6).astype(np.float32)
+        np.testing.assert_array_equal(fast.act(observation), public.act(observation))

@@ -232,6 +232,17 @@ class OnnxPolicy:
         ]
         if any(fast is None or fast[1] is None for fast in self._fast):
             self._fast = [None, None]
+        # One step at load: onnxruntime allocates on its first run (a robot's first step
+        # should not pay for it), and the private fast path proves it still works here.
+        try:
+            self.act(self._observation[0].copy())
+        except (TypeError, AttributeError):
+            self._fast = [None, None]
+            self.act(self._observation[0].copy())
+        for buffers in self._state:
+            for buffer in buffers:
+                buffer.fill(0.0)
+        self._side = 0
 
     def _make_binding(self, side: int) -> ort.IOBinding:
         binding = self.session.io_binding()
