@@ -12,6 +12,7 @@ import onnx
 import onnx.helper as oh
 import pytest
 from _policies import make_policy
+from broker import Mosquitto
 from click.testing import CliRunner
 
 from robotkit.cli import main
@@ -220,3 +221,18 @@ def test_public_binding_path_gives_the_same_actions(policies: dict[str, Path]) -
     for _ in range(5):
         observation = generator.uniform(-1, 1, 6).astype(np.float32)
         np.testing.assert_array_equal(fast.act(observation), public.act(observation))
+
+
+@pytest.mark.broker
+def test_run_drives_a_board_over_mqtt(policies: dict[str, Path], mosquitto: Mosquitto) -> None:
+    """The hardware path: the twin served over a real broker stands in for the board."""
+    from robotkit.devices.server import ServerThread, open_server
+
+    server, _ = open_server("pendulum", mqtt_url=mosquitto.url(), lockstep=True)
+    with ServerThread(server):
+        url = mosquitto.url(query="period=0&timeout=5")
+        arguments = ["run", str(policies["r-td3"]), "--device", url, "--episodes", "1"]
+        result = CliRunner().invoke(main, arguments)
+    assert result.exit_code == 0, result.output
+    assert f"on {url}" in result.output
+    assert "episode 0: return" in result.output and "steps 500" in result.output
