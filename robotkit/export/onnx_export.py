@@ -342,7 +342,7 @@ def quantize_int8(model: onnx.ModelProto) -> onnx.ModelProto:
     set_metadata(quantized, {**metadata, "quantization": "int8"})
     quantized.producer_name, quantized.producer_version = "robotkit", __version__
     quantized.doc_string = model.doc_string
-    onnx.checker.check_model(quantized)
+    onnx.checker.check_model(quantized, full_check=True)
     return quantized
 
 
