@@ -8,7 +8,10 @@ host do not share a GIL). Prints:
    it, lockstep twin, over MQTT (QoS 0) and over a pty; and PING round trips (QoS 1
    command, QoS 1 event) to show TCP_NODELAY at work;
 2. real-time mode: for a ladder of control rates, missed deadlines over --seconds each; the
-   highest rate held with no missed deadline (and with at most 0.1 %).
+   highest rate held with no missed deadline (and with at most 0.1 %), beside what a bare
+   sleep-then-spin loop misses on the same machine;
+3. with --train-steps: R-TD3 trained over MQTT in real time, without and with gradient
+   updates, and the action intervals the device saw.
 
 Reference (issue #5, this machine class): paho + mosquitto on loopback QoS 0 about 0.35 ms
 p50, 1 ms p99; QoS 1 about 88 ms without TCP_NODELAY, under 1 ms with it.
@@ -16,6 +19,7 @@ Targets: lockstep MQTT round trip p99 ≤ 2 ms; 50 Hz held for 60 s with ≤ 0.1
 
     python bench/transport.py                 # short: 5 s per rate
     python bench/transport.py --seconds 60    # the issue's 60 s per rate
+    python bench/transport.py --train-steps 600   # do gradient updates stretch the period?
 """
 
 from __future__ import annotations
@@ -67,19 +71,27 @@ def mosquitto() -> Iterator[str]:
 
 
 @contextlib.contextmanager
-def sim_device(*args: str) -> Iterator[subprocess.Popen[str]]:
-    process = subprocess.Popen(
-        [sys.executable, "-m", "robotkit", "sim-device", "pendulum", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        yield process
-    finally:
-        if process.poll() is None:
-            os.kill(process.pid, signal.SIGTERM)
-        process.communicate(timeout=10)
+def sim_device(*args: str, log: Path | None = None) -> Iterator[subprocess.Popen[str]]:
+    """``robotkit sim-device pendulum ARGS`` in a subprocess; its stderr goes to ``log``."""
+    with contextlib.ExitStack() as stack:
+        err = stack.enter_context(log.open("w")) if log else subprocess.DEVNULL
+        process = subprocess.Popen(
+            [sys.executable, "-m", "robotkit", "sim-device", "pendulum", *args],
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+        )
+        try:
+            yield process
+        finally:
+            if process.poll() is None:
+                os.kill(process.pid, signal.SIGTERM)
+            try:
+                process.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                print(f"  (sim-device {process.pid} ignored SIGTERM for 10 s: killed)")
+                os.kill(process.pid, signal.SIGKILL)
+                process.communicate()
 
 
 def connect(url: str) -> RemoteDevice:
@@ -168,6 +180,28 @@ def rate_ladder(base: str, rates: list[float], seconds: float, stream_ms: float)
     )
 
 
+def training_intervals(url: str, steps: int, extra: list[str]) -> None:
+    """Train R-TD3 against the real-time served twin at the robot's control period, once
+    with no gradient update (warm-up covers every step) and once with one per step, and
+    print the action intervals the device saw: do updates stretch the control period?"""
+    for label, warmup in (("no updates", steps), ("an update per step", min(100, steps // 2))):
+        with tempfile.TemporaryDirectory() as run_dir:
+            log = Path(run_dir) / "sim-device.log"
+            with sim_device("--mqtt", url, "--stream-period", "0.005", log=log):
+                command = [sys.executable, "-m", "robotkit", "train", "pendulum"]
+                command += ["--algo", "r-td3", "--device", url, "--steps", str(steps)]
+                command += ["--warmup-steps", str(warmup), "--eval-interval", str(10 * steps)]
+                command += ["--run-dir", f"{run_dir}/run", "--quiet", *extra]
+                time.sleep(1.0)  # the server connects
+                started = time.perf_counter()
+                subprocess.run(command, check=True, capture_output=True)
+                wall = time.perf_counter() - started
+            err = log.read_text()
+        summary = [line for line in err.splitlines() if line.startswith("stopped:")]
+        intervals = summary[0].split("; action intervals ")[-1] if summary else "(no summary)"
+        print(f"  {label:20s} {steps} steps in {wall:5.1f} s; action intervals {intervals}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--broker", help="mqtt://host:port of a broker (default: start one)")
@@ -175,6 +209,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="per rate, real-time mode")
     parser.add_argument("--rates", default="16.67,50,100,200", help="control rates in Hz")
     parser.add_argument("--stream-ms", type=float, default=2.0, help="real-time stream period")
+    parser.add_argument(
+        "--train-steps",
+        type=int,
+        default=0,
+        help="also train R-TD3 over MQTT for this many steps, with and without updates",
+    )
+    parser.add_argument(
+        "--train-args", default="", help="extra 'robotkit train' options, e.g. '--batch-size 64'"
+    )
     args = parser.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     with contextlib.ExitStack() as stack:
@@ -202,6 +245,9 @@ def main() -> None:
         )
         with sim_device("--mqtt", url, "--stream-period", str(args.stream_ms / 1e3)):
             rate_ladder(url, rates, args.seconds, args.stream_ms)
+        if args.train_steps:
+            print("training over MQTT, real time, the pendulum's 60 ms period")
+            training_intervals(url, args.train_steps, args.train_args.split())
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 from types import FrameType
 
@@ -69,7 +70,12 @@ def sim_device(
     except (ValueError, OSError, DeviceError) as error:
         raise click.ClickException(str(error)) from None
 
+    stopping: list[int] = []
+
     def stop(signum: int, frame: FrameType | None) -> None:
+        if stopping:  # asked twice: the clean stop is stuck, leave now
+            os._exit(128 + signum)
+        stopping.append(signum)
         server.stop()
 
     signal.signal(signal.SIGTERM, stop)
