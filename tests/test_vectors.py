@@ -232,9 +232,8 @@ def run_quadruped_case(mcu: QuadrupedMcu, case: dict[str, Any], tolerance: float
 
 
 def quadruped_config(config: dict[str, Any]) -> QuadrupedMcuConfig:
-    return QuadrupedMcuConfig(
-        **{k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
-    )
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
+    return QuadrupedMcuConfig(**values)
 
 
 @pytest.mark.parametrize("case", QUADRUPED_CASES["cases"], ids=lambda case: case["name"])

@@ -158,7 +158,7 @@ def watchdog_vectors() -> Json:
 
 
 def scheduler_vectors() -> Json:
-    cases = []
+    cases: list[Json] = []
     for name, period, times in [
         ("on_time", 25_000, [0, 10_000, 25_000, 49_999, 50_000, 75_000]),
         ("late_keeps_phase", 25_000, [0, 26_000, 50_000, 51_000, 75_500]),
