@@ -21,7 +21,7 @@ import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -72,43 +72,6 @@ class RealtimeTwin(Protocol):
     def sample(self) -> Reading: ...
 
 
-class _PendulumRealtime:
-    """Real-time driver for :class:`PendulumTwin`, built from its plant and MCU.
-
-    Uses the twin's internals (plant, MCU, servo setter, stream tick); a public
-    apply/advance/sample API on the twins would replace this adapter.
-    """
-
-    def __init__(self, twin: Any) -> None:
-        self.twin = twin
-        self._timestep = twin.plant.timestep_s
-        self._owed = 0.0
-
-    def reset(self, seed: int | None) -> Reading:
-        self._owed = 0.0
-        reading: Reading = self.twin.reset(seed=seed)
-        return reading
-
-    def apply(self, action: np.ndarray | int) -> None:
-        twin = self.twin
-        if isinstance(action, int):
-            command = twin.mcu.on_discrete_action(action, twin.now_us())
-        else:
-            command = twin.mcu.on_action(float(np.asarray(action).reshape(-1)[0]), twin.now_us())
-        twin._set_servo(command)
-
-    def advance(self, seconds: float) -> None:
-        self._owed += seconds
-        steps = math.floor(self._owed / self._timestep)
-        if steps > 0:
-            self.twin.plant.step(steps)
-            self._owed -= steps * self._timestep
-
-    def sample(self) -> Reading:
-        reading: Reading = self.twin._tick()
-        return reading
-
-
 class _StepwiseRealtime:
     """Any twin in real time: one lockstep ``step`` per control period with the latest
     action (its stream period is the control period)."""
@@ -142,12 +105,10 @@ class _StepwiseRealtime:
 
 
 def realtime_driver(twin: Device) -> RealtimeTwin:
-    """The twin itself where it offers ``apply``/``advance``/``sample`` (the quadruped's),
-    an adapter for the pendulum twin, else one lockstep step per control period."""
+    """The twin itself where it offers ``apply``/``advance``/``sample`` (both robotkit
+    twins do), else one lockstep step per control period."""
     if all(callable(getattr(twin, name, None)) for name in ("apply", "advance", "sample")):
         return twin  # type: ignore[return-value]
-    if type(twin).__name__ == "PendulumTwin":
-        return _PendulumRealtime(twin)
     return _StepwiseRealtime(twin)
 
 

@@ -88,6 +88,7 @@ class PendulumTwin:
         self._seq = 0
         self._ack_seq = -1
         self._started = False
+        self._owed_s = 0.0
 
     # -- physics getters (dm_control style: names, not indices) ---------------------------
     def arm_angle(self) -> float:
@@ -178,16 +179,34 @@ class PendulumTwin:
             latency += self._noise.uniform(-jitter, jitter)
         latency_steps = self._steps_for(latency)
         self.plant.step(latency_steps)
+        self.apply(action)
+        sample_steps = max(0, self._substeps - latency_steps - self._delay_steps)
+        reading = self._tick_after(sample_steps)
+        self.plant.step(self._substeps - latency_steps - sample_steps)
+        return reading
+
+    # -- real time (``robotkit sim-device`` without --lockstep) -----------------------------
+    def apply(self, action: Action) -> None:
+        """Hand an action to the MCU now: it filters and limits it and the servo takes the
+        new set point at once (what the board does when an action arrives)."""
         if self.discrete:
             command = self.mcu.on_discrete_action(int(action), self.now_us())
         else:
             command = self.mcu.on_action(float(np.asarray(action).reshape(-1)[0]), self.now_us())
         self._set_servo(command)
         self._ack_seq = self._seq
-        sample_steps = self._substeps - latency_steps - self._delay_steps
-        reading = self._tick_after(max(0, sample_steps))
-        self.plant.step(self._substeps - latency_steps - max(0, sample_steps))
-        return reading
+
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass (whole physics steps; the rest is owed)."""
+        self._owed_s += seconds
+        steps = math.floor(self._owed_s / self.plant.timestep_s + 1e-9)
+        if steps > 0:
+            self.plant.step(steps)
+            self._owed_s -= steps * self.plant.timestep_s
+
+    def sample(self) -> Reading:
+        """A stream tick now: the MCU samples, derives and runs its safety loop."""
+        return self._tick()
 
     def render(self) -> np.ndarray:
         return self.plant.render()
