@@ -5,6 +5,7 @@
 #   make fuzz         build and run the decoder fuzzer for FUZZ_RUNS inputs (clang-14)
 #   make cross        compile and link lib/ for a Cortex-M4 (arm-none-eabi-g++, no exceptions/RTTI)
 #   make console-host the provisioning console on stdin/stdout (for the flash tests)
+#   make board-host   a pendulum board's session on stdin/stdout (for the host SDK test)
 #   make all          test, fuzz and cross
 #
 # Objects go to $(BUILD) (default firmware/build, gitignored) so reruns only rebuild what
@@ -40,7 +41,7 @@ CROSS_FLAGS := $(COMMON) -mcpu=cortex-m4 -mthumb -mfloat-abi=soft -Os -fno-excep
                -ffunction-sections -fdata-sections
 CROSS_LIB_OBJ := $(patsubst $(LIB_DIR)/robotkit/%.cpp,$(BUILD)/cross/lib/%.o,$(LIB_SRC))
 
-.PHONY: all test fuzz cross console-host clean
+.PHONY: all test fuzz cross console-host board-host clean
 all: test fuzz cross
 
 test: $(BUILD)/native/runner
@@ -82,6 +83,12 @@ $(BUILD)/cross/lib/%.o: $(LIB_DIR)/robotkit/%.cpp $(LIB_HDR)
 console-host: $(BUILD)/native/console_host
 
 $(BUILD)/native/console_host: $(NATIVE_LIB_OBJ) check/console_host.cpp
+	$(CXX) $(NATIVE_FLAGS) -o $@ $^
+
+# A pendulum board's Session on stdin/stdout (tests/test_firmware_session.py drives it).
+board-host: $(BUILD)/native/board_host
+
+$(BUILD)/native/board_host: $(NATIVE_LIB_OBJ) check/board_host.cpp
 	$(CXX) $(NATIVE_FLAGS) -o $@ $^
 
 clean:

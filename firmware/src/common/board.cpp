@@ -68,11 +68,9 @@ void Board::topic(char* out, size_t capacity, const char* leaf) const {
 
 void Board::send(robotkit::Channel channel, const uint8_t* packet, size_t size) {
   if (demux_.link_mode()) {
-    uint8_t frame[p::kMaxEncodedFrame];
-    const size_t n = robotkit::cobs_encode(packet, size, frame, sizeof frame - 1);
-    if (n == 0) return;
-    frame[n] = 0x00;
-    Serial.write(frame, n + 1);
+    uint8_t frame[robotkit::kMaxSerialFrame];
+    const size_t n = robotkit::frame_packet(packet, size, frame, sizeof frame);
+    if (n > 0) Serial.write(frame, n);
     return;
   }
   if (!mqtt_.connected()) return;

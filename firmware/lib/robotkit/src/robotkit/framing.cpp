@@ -57,6 +57,15 @@ bool cobs_decode(const uint8_t* frame, size_t size, uint8_t* out, size_t capacit
   return true;
 }
 
+size_t frame_packet(const uint8_t* packet, size_t size, uint8_t* out, size_t capacity) {
+  if (capacity < 2) return 0;
+  out[0] = 0x00;
+  const size_t n = cobs_encode(packet, size, out + 1, capacity - 2);
+  if (n == 0) return 0;
+  out[n + 1] = 0x00;
+  return n + 2;
+}
+
 bool FrameSplitter::feed(uint8_t byte) {
   if (complete_) {
     size_ = 0;

@@ -23,6 +23,12 @@ size_t cobs_encode(const uint8_t* data, size_t size, uint8_t* out, size_t capaci
 bool cobs_decode(const uint8_t* frame, size_t size, uint8_t* out, size_t capacity,
                  size_t* decoded);
 
+// A packet as it goes out on the serial line: 0x00, its COBS encoding, 0x00. The leading
+// delimiter (allowed by the protocol) makes the host drop whatever console text preceded
+// the first frame. Returns the bytes written, 0 when out is too small.
+constexpr size_t kMaxSerialFrame = protocol::kMaxEncodedFrame + 1;
+size_t frame_packet(const uint8_t* packet, size_t size, uint8_t* out, size_t capacity);
+
 // Cuts a serial byte stream into frames at 0x00 delimiters. A frame that grows beyond
 // kMaxEncodedFrame before its delimiter is dropped and counted; garbage costs at most the
 // frame it lands in. Empty frames (0x00 0x00) are skipped.
