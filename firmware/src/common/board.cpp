@@ -174,7 +174,9 @@ bool Board::connect_mqtt() {
 }
 
 void Board::on_mqtt(char* /*topic*/, uint8_t* payload, unsigned int length) {
-  // action and cmd carry whole packets; the codec tells them apart by message id
+  // action and cmd carry whole packets; the codec tells them apart by message id. The
+  // session copies the packet out of PubSubClient's buffer before it answers, so publishing
+  // from inside this callback (which reuses that buffer) is safe.
   host_on_mqtt_ = true;
   session_.on_packet(payload, length, esp_timer_get_time());
 }
