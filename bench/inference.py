@@ -143,14 +143,14 @@ def main() -> None:
             p50, p99 = np.percentile(pooled, 50), np.percentile(pooled, 99)
             best = min(np.percentile(r, 50) for r in rounds)
             print(f"{name:34s} {p50:8.1f} {p99:8.1f} {torch_p50 / p50:8.1f}x {best:15.1f}")
-        print(f"{'file':34s} {'size KiB':>8s} {'load ms':>8s}  {'max |Δaction| vs torch'}")
+        print(f"{'file':34s} {'size KiB':>8s} {'load ms':>8s}  {'max |Δaction| (episode)'}")
         for name, result in files.items():
-            error = result.parity.max_abs
+            error, against = result.parity.max_abs, "torch"
             if result.quantization_error is not None:
-                error = result.quantization_error.max_abs  # int8 vs float, same episode
+                error, against = result.quantization_error.max_abs, "float file"
             print(
                 f"{name:34s} {result.size_bytes / 1024:8.0f} {load_ms(result.path):8.1f}  "
-                f"{error:.2g}"
+                f"{error:.2g} vs {against}"
             )
         act = np.concatenate(samples["OnnxPolicy.act"])
         p50, p99 = np.percentile(act, 50), np.percentile(act, 99)
