@@ -123,6 +123,18 @@ def test_pendulum_policy_refuses_the_quadruped(policies: dict[str, Path]) -> Non
     assert "cannot drive the quadruped" in rollout.output
 
 
+def test_a_policy_for_another_observation_layout(policies: dict[str, Path], tmp_path: Path) -> None:
+    model = onnx.load(policies["r-td3"])
+    for prop in model.metadata_props:
+        if prop.key == "observation_layout":
+            prop.value = prop.value.replace("arm_velocity", "arm_speed")
+    path = tmp_path / "old.onnx"
+    onnx.save(model, path)
+    OnnxPolicy(path)  # without a robot to check against, the file itself is fine
+    with pytest.raises(RobotMismatchError, match=r"arm_speed.*reports.*arm_velocity.*re-export"):
+        OnnxPolicy(path, robot="pendulum")
+
+
 def test_a_file_that_is_not_onnx(tmp_path: Path) -> None:
     path = tmp_path / "notes.onnx"
     path.write_text("these are not the weights you are looking for\n")

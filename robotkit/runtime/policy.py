@@ -177,14 +177,28 @@ class OnnxPolicy:
         self.session = open_session(self.path, threads)
         meta = self.session.get_modelmeta().custom_metadata_map
         self.info = PolicyInfo.from_metadata(meta, str(self.path))
-        if robot is not None and robot != self.info.robot:
+        if robot is not None:
+            self._check_robot(robot)
+        self._bind()
+
+    # -- set-up --------------------------------------------------------------------------
+
+    def _check_robot(self, robot: str) -> None:
+        if robot != self.info.robot:
             raise RobotMismatchError(
                 f"{self.path.name} is a {self.info.robot} policy ({self.info.algo}); "
                 f"it cannot drive the {robot}"
             )
-        self._bind()
+        from robotkit.robots import get_robot
 
-    # -- set-up --------------------------------------------------------------------------
+        fields = tuple(field.name for field in get_robot(robot).observation_fields)
+        layout = self.info.observation_layout
+        if (layout and layout != fields) or self.info.observation_dim != len(fields):
+            raise RobotMismatchError(
+                f"{self.path.name} reads observations ({', '.join(layout)}) but the {robot} "
+                f"of this robotkit reports ({', '.join(fields)}); re-export it from a run "
+                "made with this version"
+            )
 
     def _bind(self) -> None:
         inputs = {value.name: value for value in self.session.get_inputs()}
