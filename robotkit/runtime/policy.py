@@ -166,7 +166,7 @@ class OnnxPolicy:
 
     ``OnnxPolicy(path, robot="pendulum")`` loads ``path`` and checks that it is a robotkit
     policy for that robot (:class:`RobotMismatchError` otherwise). :meth:`act` takes one
-    observation of shape ``(observation_dim,)`` (float32, float64 is converted) and returns
+    observation of shape ``(observation_dim,)`` (float32; other floats are converted) and returns
     the action: a float32 array of shape ``(action_dim,)``, or an ``int`` for a discrete
     policy. The recurrent state is kept between calls; :meth:`reset` zeroes it for a new
     episode (a fresh policy starts reset).
@@ -224,6 +224,7 @@ class OnnxPolicy:
         self._observation_view = memoryview(self._observation[0])
         action_out = outputs["action"]
         self._action = np.zeros(_concrete(action_out.shape), _NUMPY_DTYPES[action_out.type])
+        self._action_row = self._action[0]  # a view for [1, A]; discrete reads self._action
         self._q_values = (
             np.zeros(_concrete(outputs["q_values"].shape), np.float32)
             if self.info.discrete
@@ -250,7 +251,7 @@ class OnnxPolicy:
         # should not pay for it), and the private fast path proves it still works here.
         try:
             self.act(self._observation[0].copy())
-        except (TypeError, AttributeError):
+        except Exception:  # an onnxruntime whose internals differ: take the public path
             self._fast = [None, None]
             self.act(self._observation[0].copy())
         for buffers in self._state:
@@ -302,7 +303,7 @@ class OnnxPolicy:
         self._side = 1 - self._side
         if self._q_values is not None:
             return int(self._action[0])
-        return self._action[0].copy()
+        return self._action_row.copy()
 
     def _check_finite(self) -> None:
         values = self._observation[0]
