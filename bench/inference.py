@@ -13,6 +13,8 @@ feeds (the starting point); ``OnnxPolicy.act`` (robotkit.runtime, checks include
 default graph (one ONNX GRU node per layer), on the GRU written as MatMuls
 (``export_policy(..., decompose_gru=True)``) and on the int8 file. Also each file's size and the
 time to load it. Targets: OnnxPolicy p50 <= 40 µs, p99 <= 200 µs, >= 5x torch at p50.
+A second table times the same calls inside a control loop, a twin step between two policy
+steps: that is what a robot's host sees, with the weights no longer hot in the cache.
 
     python bench/inference.py [--steps 2000] [--rounds 5]
 """
@@ -26,6 +28,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import onnx
 import torch
@@ -75,7 +78,10 @@ def runtime(path: Path) -> Step:
     return policy.act
 
 
-def latencies_us(step: Step, observations: np.ndarray, steps: int) -> np.ndarray:
+def latencies_us(
+    step: Step, observations: np.ndarray, steps: int, between: Callable[[], object] | None = None
+) -> np.ndarray:
+    """Time ``steps`` calls of ``step``; ``between`` runs untimed after each (a twin step)."""
     clock = time.perf_counter_ns
     spent = np.empty(steps)
     count = len(observations)
@@ -84,7 +90,24 @@ def latencies_us(step: Step, observations: np.ndarray, steps: int) -> np.ndarray
         started = clock()
         step(observation)
         spent[index] = clock() - started
+        if between is not None:
+            between()
     return spent / 1e3
+
+
+def twin_stepper() -> Callable[[], object]:
+    """One pendulum twin step per call (MuJoCo and the virtual MCU take the caches)."""
+    env = gym.make("robotkit/Pendulum-v0")
+    env.reset(seed=0)
+    zero = np.zeros(1, np.float32)
+
+    def between() -> object:
+        _, _, terminated, truncated, _ = env.step(zero)
+        if terminated or truncated:
+            env.reset()
+        return None
+
+    return between
 
 
 def load_ms(path: Path, repeats: int = 5) -> float:
@@ -152,6 +175,18 @@ def main() -> None:
                 f"{name:34s} {result.size_bytes / 1024:8.0f} {load_ms(result.path):8.1f}  "
                 f"{error:.2g} vs {against}"
             )
+        in_loop = ("torch eager", "OnnxPolicy.act", "OnnxPolicy.act, int8")
+        between = twin_stepper()
+        looped: dict[str, list[np.ndarray]] = {name: [] for name in in_loop}
+        for _ in range(args.rounds):
+            for name in in_loop:
+                looped[name].append(latencies_us(steppers[name], observations, 500, between))
+        print("in a control loop (one twin env step, untimed, between two policy steps):")
+        loop_torch = float(np.percentile(np.concatenate(looped["torch eager"]), 50))
+        for name, rounds in looped.items():
+            pooled = np.concatenate(rounds)
+            p50, p99 = np.percentile(pooled, 50), np.percentile(pooled, 99)
+            print(f"{name:34s} {p50:8.1f} {p99:8.1f} {loop_torch / p50:8.1f}x")
         act = np.concatenate(samples["OnnxPolicy.act"])
         p50, p99 = np.percentile(act, 50), np.percentile(act, 99)
         verdict = [

@@ -96,6 +96,7 @@ def test_run_prints_each_episode_return(policies: dict[str, Path]) -> None:
     assert "episode 0: return" in result.output and "episode 1: return" in result.output
     assert "steps 500" in result.output
     assert "mean return over 2 episodes" in result.output
+    assert "policy step on this host: p50" in result.output
 
 
 def test_same_seed_same_returns(policies: dict[str, Path]) -> None:
@@ -103,7 +104,9 @@ def test_same_seed_same_returns(policies: dict[str, Path]) -> None:
     first = runner.invoke(main, ["run", str(policies["r-dqn"]), "--episodes", "1", "--seed", "4"])
     again = runner.invoke(main, ["run", str(policies["r-dqn"]), "--episodes", "1", "--seed", "4"])
     assert first.exit_code == 0, first.output
-    assert first.output == again.output
+    episodes = [line for line in first.output.splitlines() if line.startswith("episode")]
+    assert len(episodes) == 1
+    assert episodes == [line for line in again.output.splitlines() if line.startswith("episode")]
 
 
 # -- the errors a user meets -------------------------------------------------------------

@@ -6,6 +6,7 @@ inside ``export`` alone, so ``robotkit run`` works where torch is not installed.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import click
@@ -79,28 +80,48 @@ def export(run_dir: Path, output: Path, checkpoint: str, quantize: str | None) -
 def run(policy: Path, device: str, episodes: int, seed: int, robot: str | None) -> None:
     """Run the exported POLICY (.onnx) on its robot and print each episode's return.
 
-    Needs onnxruntime and numpy only. The robot and action mode come from the file.
+    Needs onnxruntime and numpy only. The robot and action mode come from the file. Also
+    prints how long the policy took per step on this host (the control period is the
+    budget).
     """
-    from robotkit.devices import DeviceError
-    from robotkit.rollout import RolloutPolicy, run_rollout
-    from robotkit.runtime import read_info
+    import gymnasium as gym
+    import numpy as np
 
+    from robotkit.devices import DeviceError
+    from robotkit.envs import env_id_for
+    from robotkit.runtime import OnnxPolicy
+
+    returns: list[float] = []
+    step_ns: list[int] = []
+    clock = time.perf_counter_ns
     try:
-        info = read_info(policy)
-        if robot is None:
-            robot = info.robot
-        click.echo(f"{info.algo} policy for the {info.robot} ({policy.name}) on {device}")
-        returns = []
-        rollout = run_rollout(
-            robot, RolloutPolicy("onnx", policy), episodes, seed, info.discrete, device
-        )
-        for result in rollout:
-            returns.append(result.episode_return)
-            click.echo(
-                f"episode {result.episode}: return {result.episode_return:9.2f}  "
-                f"steps {result.steps}  safety trips {result.safety_trips}"
-            )
+        agent = OnnxPolicy(policy)
+        robot = robot or agent.info.robot
+        agent.check_robot(robot)
+        click.echo(f"{agent.info.algo} policy for the {robot} ({policy.name}) on {device}")
+        env = gym.make(env_id_for(robot, agent.info.discrete), device=device)
+        try:
+            for episode in range(episodes):
+                observation, info = env.reset(seed=seed if episode == 0 else None)
+                agent.reset()
+                total, steps, done = 0.0, 0, False
+                while not done:
+                    started = clock()
+                    action = agent.act(observation)
+                    step_ns.append(clock() - started)
+                    observation, reward, terminated, truncated, info = env.step(action)
+                    total, steps = total + float(reward), steps + 1
+                    done = terminated or truncated
+                returns.append(total)
+                click.echo(
+                    f"episode {episode}: return {total:9.2f}  steps {steps}  "
+                    f"safety trips {info['episode_safety_trips']}"
+                )
+        finally:
+            env.close()
     except (ValueError, FileNotFoundError, DeviceError) as error:
         raise click.ClickException(str(error)) from error
     if len(returns) > 1:
         click.echo(f"mean return over {len(returns)} episodes: {sum(returns) / len(returns):.2f}")
+    p50, p99 = np.percentile(np.array(step_ns) / 1e3, [50, 99])
+    click.echo(f"policy step on this host: p50 {p50:.0f} µs, p99 {p99:.0f} µs")

@@ -178,12 +178,14 @@ class OnnxPolicy:
         meta = self.session.get_modelmeta().custom_metadata_map
         self.info = PolicyInfo.from_metadata(meta, str(self.path))
         if robot is not None:
-            self._check_robot(robot)
+            self.check_robot(robot)
         self._bind()
 
     # -- set-up --------------------------------------------------------------------------
 
-    def _check_robot(self, robot: str) -> None:
+    def check_robot(self, robot: str) -> None:
+        """:class:`RobotMismatchError` unless this policy can drive ``robot``: exported for
+        it, and for the observation layout its spec reports now."""
         if robot != self.info.robot:
             raise RobotMismatchError(
                 f"{self.path.name} is a {self.info.robot} policy ({self.info.algo}); "
