@@ -9,13 +9,17 @@ the p50/p99 of one update against the pendulum's 60 ms control period.
     python bench/throughput.py --steps 20000    # longer, steadier figures
     python bench/throughput.py --threads 2      # both cores
 
-A benchmark prints figures; it asserts nothing. Numbers from a shared machine vary: run
-the three back to back (as here) and compare ratios, not absolute rates.
+Each contender runs in its own process (a fresh allocator and thread pool). robotkit tunes
+glibc's malloc thresholds for itself (``robotkit.train.speed``); SB3 is measured as it comes
+and, for reference, with the same tuning. A benchmark prints figures; it asserts nothing.
+Numbers from a shared machine vary: compare the ratios of one run, not absolute rates.
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,12 +37,23 @@ WARMUP = 256
 """Random steps before the first update (one batch), for every contender."""
 
 
-def robotkit_rate(algo: str, steps: int, threads: int) -> float:
+Marks = list[tuple[int, float, float]]
+"""(step, wall clock, process CPU time) samples."""
+
+
+def rates_of(marks: Marks) -> tuple[float, float]:
+    """(steps per wall second, steps per CPU second) from a little past warm-up to the end."""
+    marks = [m for m in marks if m[0] >= WARMUP + 100]
+    (s0, w0, c0), (s1, w1, c1) = marks[0], marks[-1]
+    return (s1 - s0) / (w1 - w0), (s1 - s0) / (c1 - c0)
+
+
+def robotkit_rate(algo: str, steps: int, threads: int) -> tuple[float, float]:
     """Env steps/s of robotkit ``algo`` after warm-up (setup and checkpoints excluded)."""
-    marks: list[tuple[int, float]] = []
+    marks: Marks = []
 
     def record(progress: Progress) -> None:
-        marks.append((progress.step, time.perf_counter()))
+        marks.append((progress.step, time.perf_counter(), time.process_time()))
 
     config = TrainConfig(
         algo=algo,
@@ -52,13 +67,10 @@ def robotkit_rate(algo: str, steps: int, threads: int) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
         trainer.run_training()
-    # from the first mark a little past warm-up to the last mark before the end
-    marks = [m for m in marks if m[0] >= WARMUP + 100]
-    (s0, t0), (s1, t1) = marks[0], marks[-2] if len(marks) > 2 else marks[-1]
-    return (s1 - s0) / (t1 - t0)
+    return rates_of(marks[:-1])  # the last mark may include the final checkpoint
 
 
-def sb3_rate(steps: int, threads: int) -> float | None:
+def sb3_rate(steps: int, threads: int, tuned: bool = False) -> tuple[float, float] | None:
     """Env steps/s of Stable-Baselines3 TD3 with the same nets and batch, after warm-up."""
     try:
         import gymnasium as gym
@@ -68,17 +80,22 @@ def sb3_rate(steps: int, threads: int) -> float | None:
     except ImportError:
         return None
 
-    class Marks(BaseCallback):
+    class Record(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.marks: list[tuple[int, float]] = []
+            self.marks: Marks = []
 
         def _on_step(self) -> bool:
             if self.num_timesteps % 50 == 0:
-                self.marks.append((self.num_timesteps, time.perf_counter()))
+                now = (time.perf_counter(), time.process_time())
+                self.marks.append((self.num_timesteps, *now))
             return True
 
     torch.set_num_threads(threads)
+    if tuned:
+        from robotkit.train.speed import tune_allocator
+
+        tune_allocator()
     env = gym.make("robotkit/Pendulum-v0")
     model = TD3(
         "MlpPolicy",
@@ -97,12 +114,10 @@ def sb3_rate(steps: int, threads: int) -> float | None:
         device="cpu",
         verbose=0,
     )
-    callback = Marks()
+    callback = Record()
     model.learn(total_timesteps=WARMUP + steps, callback=callback)
     env.close()
-    marks = [m for m in callback.marks if m[0] >= WARMUP + 100]
-    (s0, t0), (s1, t1) = marks[0], marks[-1]
-    return (s1 - s0) / (t1 - t0)
+    return rates_of(callback.marks)
 
 
 def update_and_gru_timing(algo: str, updates: int, threads: int) -> tuple[np.ndarray, float]:
@@ -149,29 +164,65 @@ def update_and_gru_timing(algo: str, updates: int, threads: int) -> tuple[np.nda
     return times * 1e3, encode_ms
 
 
+def contender_rate(name: str, steps: int, threads: int) -> tuple[float, float] | None:
+    """Run one contender in a fresh Python process: (wall, CPU) steps/s, None if absent."""
+    command = [sys.executable, __file__, "--contender", name, "--steps", str(steps)]
+    command += ["--threads", str(threads)]
+    output = subprocess.run(command, capture_output=True, text=True, check=True).stdout
+    values = output.strip().splitlines()[-1].split()[1:]
+    return None if values == ["none"] else (float(values[0]), float(values[1]))
+
+
+def run_contender(name: str, steps: int, threads: int) -> None:
+    rate: tuple[float, float] | None
+    if name == "sb3":
+        rate = sb3_rate(steps, threads)
+    elif name == "sb3-tuned":
+        rate = sb3_rate(steps, threads, tuned=True)
+    else:
+        rate = robotkit_rate(name, steps, threads)
+    print("RATE none" if rate is None else f"RATE {rate[0]} {rate[1]}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="timed steps per contender")
     parser.add_argument("--updates", type=int, default=1000, help="updates for the p99")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for all")
     parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
+    parser.add_argument("--contender", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.contender:
+        run_contender(args.contender, args.steps, args.threads)
+        return
 
     print(f"torch {torch.__version__}, {args.threads} thread(s), {args.steps} timed steps each")
-    rates = {
-        "robotkit td3": robotkit_rate("td3", args.steps, args.threads),
-        "robotkit r-td3": robotkit_rate("r-td3", args.steps, args.threads),
-    }
-    sb3 = None if args.no_sb3 else sb3_rate(args.steps, args.threads)
-    if sb3 is not None:
-        rates["SB3 TD3"] = sb3
-    for name, rate in rates.items():
-        print(f"{name:16s} {rate:7.1f} env steps/s (one update per step)")
-    td3 = rates["robotkit td3"]
-    if sb3 is not None:
-        print(f"robotkit td3 / SB3 td3:    {td3 / sb3:5.2f}x   (target >= 3x)")
-    print(f"robotkit r-td3 / td3:      {rates['robotkit r-td3'] / td3:5.2f}x   (target >= 0.8x)")
+    names = {"td3": "robotkit td3", "r-td3": "robotkit r-td3"}
+    if not args.no_sb3:
+        names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned malloc"}
+    print("env steps/s with one update per step; 'per CPU s' divides by the process's CPU")
+    print("time, which a busy shared machine disturbs less than wall time")
+    rates: dict[str, tuple[float, float]] = {}
+    for contender, label in names.items():
+        rate = contender_rate(contender, args.steps, args.threads)
+        if rate is not None:
+            rates[label] = rate
+            print(f"{label:22s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s", flush=True)
 
+    def ratio(a: str, b: str) -> str:
+        return f"{rates[a][0] / rates[b][0]:5.2f}x wall, {rates[a][1] / rates[b][1]:5.2f}x CPU"
+
+    if "SB3 TD3" in rates:
+        print(f"robotkit td3 / SB3 td3:    {ratio('robotkit td3', 'SB3 TD3')}   (target >= 3x)")
+    if "SB3 TD3, tuned malloc" in rates:
+        print(f"robotkit td3 / SB3 tuned:  {ratio('robotkit td3', 'SB3 TD3, tuned malloc')}")
+    print(
+        f"robotkit r-td3 / td3:      {ratio('robotkit r-td3', 'robotkit td3')}   (target >= 0.8x)"
+    )
+
+    from robotkit.train.speed import tune_allocator
+
+    tune_allocator()
     period_ms = get_robot("pendulum").control_period_s * 1e3
     for algo in ("td3", "r-td3"):
         times, encode_ms = update_and_gru_timing(algo, args.updates, args.threads)
@@ -180,7 +231,7 @@ def main() -> None:
             f"p99 {np.percentile(times, 99):6.2f} ms (control period {period_ms:.0f} ms)"
         )
         if algo == "r-td3":
-            step_ms = 1e3 / rates["robotkit r-td3"]
+            step_ms = 1e3 / rates["robotkit r-td3"][1]
             line += (
                 f"; GRU step {encode_ms * 1e3:.0f} us = {100 * encode_ms / step_ms:.1f}% "
                 "of an env step (target <= 2%)"

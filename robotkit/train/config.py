@@ -105,6 +105,8 @@ class TrainConfig:
     """Env steps between checkpoints (a kill loses at most this many)."""
     torch_threads: int = 1
     """``torch.set_num_threads``: one is fastest for these small networks."""
+    tune_allocator: bool = True
+    """Raise glibc's malloc trim/mmap thresholds for the process (``robotkit.train.speed``)."""
     seed_replay: str | None = None
     """A run directory whose replay seeds this run's (its encoder is adopted too)."""
 

@@ -31,6 +31,7 @@ from robotkit.robots import get_robot
 from robotkit.train.config import TrainConfig
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
+from robotkit.train.speed import tune_allocator
 
 EVAL_SEED_OFFSET = 100
 """The eval env is seeded with ``seed + 100`` at every evaluation (as Fujimoto's TD3)."""
@@ -150,6 +151,8 @@ class Trainer:
         self.created = not resume
         c = self.config
         torch.set_num_threads(c.torch_threads)
+        if c.tune_allocator:
+            tune_allocator()
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
         self.robot = get_robot(c.robot)
