@@ -16,7 +16,7 @@ time to load it. Targets: OnnxPolicy p50 <= 40 µs, p99 <= 200 µs, >= 5x torch 
 A second table times the same calls inside a control loop, a twin step between two policy
 steps: that is what a robot's host sees, with the weights no longer hot in the cache.
 
-    python bench/inference.py [--steps 2000] [--rounds 5]
+    python bench/inference.py [--steps 500] [--rounds 20]
 """
 
 from __future__ import annotations
@@ -121,8 +121,8 @@ def load_ms(path: Path, repeats: int = 5) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000, help="timed steps per round")
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=500, help="timed steps per round")
+    parser.add_argument("--rounds", type=int, default=20)
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -180,7 +180,7 @@ def main() -> None:
         looped: dict[str, list[np.ndarray]] = {name: [] for name in in_loop}
         for _ in range(args.rounds):
             for name in in_loop:
-                looped[name].append(latencies_us(steppers[name], observations, 500, between))
+                looped[name].append(latencies_us(steppers[name], observations, args.steps, between))
         print("in a control loop (one twin env step, untimed, between two policy steps):")
         loop_torch = float(np.percentile(np.concatenate(looped["torch eager"]), 50))
         for name, rounds in looped.items():
