@@ -152,15 +152,17 @@ def update_and_gru_timing(algo: str, updates: int, threads: int) -> tuple[np.nda
         agent.update(replay.sample(256, rng), step)
         times[step] = time.perf_counter() - start
 
-    observation = torch.zeros(1, spec.observation_dim)
-    state = policy.encoder.initial_state(1)
-    with torch.inference_mode():
-        for _ in range(200):
-            _, state = policy.encoder(policy.normalise(observation), state)
-        start = time.perf_counter()
-        for _ in range(2000):
-            _, state = policy.encoder(policy.normalise(observation), state)
-        encode_ms = (time.perf_counter() - start) / 2000 * 1e3
+    # what the loop runs per env step: normalise, then one encoder step (numpy)
+    stepper = policy.encoder.numpy_stepper()
+    mean, std = policy.obs_mean.numpy(), policy.obs_std.numpy()
+    observation = np.zeros(spec.observation_dim, np.float32)
+    state = stepper.initial_state()
+    for _ in range(200):
+        _, state = stepper.step((observation - mean) / std, state)
+    start = time.perf_counter()
+    for _ in range(2000):
+        _, state = stepper.step((observation - mean) / std, state)
+    encode_ms = (time.perf_counter() - start) / 2000 * 1e3
     return times * 1e3, encode_ms
 
 

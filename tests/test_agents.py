@@ -181,3 +181,24 @@ def test_config_defaults_follow_the_algorithm() -> None:
         TrainConfig(batch_size=0).resolved()
     config = TrainConfig(algo="sac", hidden=(32, 16)).resolved()
     assert TrainConfig.from_json(config.to_json()) == config
+
+
+@pytest.mark.parametrize("algo", ["td3", "r-td3", "ra-td3", "stack-td3"])
+def test_numpy_stepper_matches_the_torch_encoder(algo: str) -> None:
+    encoder = build_policy(TrainConfig(algo=algo).resolved()).encoder
+    stepper = encoder.numpy_stepper()
+    rng = np.random.default_rng(0)
+    state_np = stepper.initial_state()
+    state = encoder.initial_state(1)
+    worst = 0.0
+    for _ in range(300):
+        x = rng.uniform(-1, 1, 6).astype(np.float32)
+        action = rng.uniform(-1, 1, 1).astype(np.float32)
+        feature_np, state_np = stepper.step(x, state_np)
+        with torch.inference_mode():
+            feature, state = encoder(torch.from_numpy(x).unsqueeze(0), state)
+        assert feature_np.dtype == np.float32
+        worst = max(worst, float(np.abs(feature_np - feature[0].numpy()).max()))
+        state_np = stepper.observe_action(state_np, action)
+        state = encoder.observe_action(state, torch.from_numpy(action).unsqueeze(0))
+    assert worst < 1e-5

@@ -15,7 +15,7 @@ from robotkit.envs import env_id_for
 from robotkit.train.config import TrainConfig
 from robotkit.train.loop import EVAL_SEED_OFFSET, train
 
-MARGIN = 700.0
+MARGIN = 1000.0
 """How much better than random the final evaluation must be (random: about -3,400)."""
 
 BUDGETS = {

@@ -113,7 +113,9 @@ def test_cached_features_equal_features_recomputed_from_the_episode(
             state = policy.encoder.observe_action(state, actions[t - 1 : t])
         with torch.inference_mode():
             feature, state = policy.encoder(observations[t : t + 1], state)
-        assert torch.equal(feature[0], torch.from_numpy(replay.features[t])), f"row {t}"
+        # the loop encodes in numpy, the policy with nn.GRU: equal to float32 rounding
+        cached = torch.from_numpy(replay.features[t])
+        torch.testing.assert_close(feature[0], cached, rtol=0, atol=1e-5, msg=f"row {t}")
 
 
 def test_device_timeout_saves_a_checkpoint_and_says_how_to_resume(

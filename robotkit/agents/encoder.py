@@ -75,6 +75,9 @@ class IdentityEncoder(nn.Module):
     def observe_action(self, state: State, action: Tensor) -> State:
         return state
 
+    def numpy_stepper(self) -> NumpyStepper:
+        return NumpyStepper(self.observation_dim, "none", self.feature_dim)
+
 
 class StackEncoder(nn.Module):
     """The last ``k`` normalised observations concatenated, oldest first, zeros before the
@@ -99,6 +102,9 @@ class StackEncoder(nn.Module):
 
     def observe_action(self, state: State, action: Tensor) -> State:
         return state
+
+    def numpy_stepper(self) -> NumpyStepper:
+        return NumpyStepper(self.observation_dim, "stack", self.feature_dim)
 
 
 class GRUEncoder(nn.Module):
@@ -150,6 +156,9 @@ class GRUEncoder(nn.Module):
         if self.spec.with_action:
             return state[0], action
         return state
+
+    def numpy_stepper(self) -> NumpyStepper:
+        return NumpyStepper(self.observation_dim, "gru", self.feature_dim, self)
 
     # -- the artefact -------------------------------------------------------------------
 
@@ -229,3 +238,70 @@ def _atomic_write(path: Path, write: object) -> None:
 
 
 Encoder = IdentityEncoder | StackEncoder | GRUEncoder
+
+
+class NumpyStepper:
+    """The training loop's fast path: one encoder step for one observation, in numpy.
+
+    A batch-1 step through ``nn.GRU`` costs about 100-200 us of PyTorch per-call overhead;
+    the same GRU equations in numpy take about a third of that. The loop stores these
+    features; the policy (and the exported graph) computes the same ones with ``nn.GRU``,
+    equal to float32 rounding (``tests/test_agents.py`` checks it over whole episodes).
+    The GRU equations (PyTorch's, without biases), per layer with input x and state h:
+    r = σ(W_ir x + W_hr h), z = σ(W_iz x + W_hz h), n = tanh(W_in x + r ⊙ (W_hn h)),
+    h' = (1 - z) ⊙ n + z ⊙ h.
+    """
+
+    def __init__(
+        self, observation_dim: int, kind: str, feature_dim: int, gru: GRUEncoder | None = None
+    ) -> None:
+        self.observation_dim = observation_dim
+        self.kind = kind
+        self.feature_dim = feature_dim
+        self.gru_spec = gru.spec if gru is not None else None
+        if gru is not None:
+            weights = gru.weight_arrays()
+            layers = gru.spec.layers
+            self.w_ih = [np.ascontiguousarray(weights[f"weight_ih_l{i}"].T) for i in range(layers)]
+            self.w_hh = [np.ascontiguousarray(weights[f"weight_hh_l{i}"].T) for i in range(layers)]
+
+    def initial_state(self) -> tuple[np.ndarray, ...]:
+        if self.kind == "stack":
+            return (np.zeros(self.feature_dim, np.float32),)
+        if self.kind == "gru":
+            assert self.gru_spec is not None
+            hidden = np.zeros((self.gru_spec.layers, self.gru_spec.hidden), np.float32)
+            if self.gru_spec.with_action:
+                return hidden, np.zeros(self.gru_spec.action_dim, np.float32)
+            return (hidden,)
+        return ()
+
+    def step(
+        self, x: np.ndarray, state: tuple[np.ndarray, ...]
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """Feature of the normalised observation ``x`` [observation_dim] and the new state."""
+        if self.kind == "none":
+            return x, state
+        if self.kind == "stack":
+            stack = np.concatenate((state[0][self.observation_dim :], x))
+            return stack, (stack,)
+        assert self.gru_spec is not None
+        size = self.gru_spec.hidden
+        hidden = np.empty_like(state[0])
+        layer_input = np.concatenate((state[1], x)) if self.gru_spec.with_action else x
+        for layer in range(self.gru_spec.layers):
+            h = state[0][layer]
+            gi = layer_input @ self.w_ih[layer]
+            gh = h @ self.w_hh[layer]
+            rz = 1.0 / (1.0 + np.exp(-(gi[: 2 * size] + gh[: 2 * size])))
+            n = np.tanh(gi[2 * size :] + rz[:size] * gh[2 * size :])
+            hidden[layer] = n + rz[size:] * (h - n)
+            layer_input = hidden[layer]
+        return np.concatenate((x, layer_input)), (hidden, *state[1:])
+
+    def observe_action(
+        self, state: tuple[np.ndarray, ...], action: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
+        if self.kind == "gru" and self.gru_spec is not None and self.gru_spec.with_action:
+            return state[0], np.asarray(action, np.float32)
+        return state

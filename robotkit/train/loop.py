@@ -308,12 +308,15 @@ class Trainer:
         action_dim = self.robot.action_dim
         learning_starts = max(c.warmup_steps, c.batch_size)
 
-        def encode(observation: np.ndarray, state: tuple[torch.Tensor, ...]) -> Any:
-            with torch.inference_mode():
-                x = policy.normalise(torch.from_numpy(observation).unsqueeze(0))
-                return encoder(x, state)
+        # the loop encodes in numpy (NumpyStepper: the same features as the policy's torch
+        # encoder up to float32 rounding, at a third of the per-step cost)
+        stepper = encoder.numpy_stepper()
+        obs_mean, obs_std = policy.obs_mean.numpy(), policy.obs_std.numpy()
 
-        def start_episode() -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        def encode(observation: np.ndarray, state: tuple[np.ndarray, ...]) -> Any:
+            return stepper.step((observation - obs_mean) / obs_std, state)
+
+        def start_episode() -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
             # the first session's first reset is seeded with ``seed``; a resumed session's with
             # ``seed + step``; later resets continue the env's own generator
             seed = None
@@ -321,8 +324,8 @@ class Trainer:
                 seed = c.seed + self.step if self.resumes else c.seed
                 started[0] = True
             observation, _ = env.reset(seed=seed)
-            feature, state = encode(observation, encoder.initial_state(1))
-            replay.start_episode(feature[0].numpy())
+            feature, state = encode(observation, stepper.initial_state())
+            replay.start_episode(feature)
             return feature, state
 
         started = [False]
@@ -345,14 +348,14 @@ class Trainer:
                     else rng.uniform(-1.0, 1.0, action_dim).astype(np.float32)
                 )
             else:
-                action = agent.explore(feature, self.step)
+                action = agent.explore(torch.from_numpy(feature).unsqueeze(0), self.step)
             if not discrete:
-                state = encoder.observe_action(state, torch.from_numpy(action).unsqueeze(0))
+                state = stepper.observe_action(state, action)
 
             observation, reward, terminated, truncated, info = env.step(action)
             feature, state = encode(observation, state)
             episode_end = terminated or truncated
-            replay.add(action, float(reward), terminated, feature[0].numpy(), episode_end)
+            replay.add(action, float(reward), terminated, feature, episode_end)
             self.step += 1
 
             command = command_deltas[action] if discrete else action
