@@ -13,7 +13,7 @@ Defaults and where they come from (docs/training.md repeats this):
 - DDPG: Fujimoto's ``OurDDPG.py`` (TD3 repo): lr 3e-4, batch 256, τ 0.005, one critic,
   exploration noise 0.1, here with the same 256-256 nets as TD3 for a fair comparison.
 - DQN: CleanRL's ``dqn.py`` (classic control): lr 2.5e-4, batch 128, hard target update
-  every 500 steps, ε from 1 to 0.05 over half the run, one update every 10 steps, 10k
+  every 2,000 steps (CleanRL: 500), ε from 1 to 0.05 over half the run, one update every 10 steps, 10k
   warm-up steps; Double-DQN targets (van Hasselt et al. 2016).
 """
 
@@ -73,8 +73,9 @@ class TrainConfig:
     """Env steps between gradient updates (1; DQN 10)."""
     buffer_size: int = 1_000_000
     """Replay capacity in transitions."""
-    target_update_interval: int = 500
-    """DQN: env steps between hard target-network copies."""
+    target_update_interval: int = 2_000
+    """DQN: env steps between hard target-network copies (CleanRL: 500 for CartPole; the
+    pendulum learned steadier with 2,000 in our runs)."""
     epsilon_start: float = 1.0
     """DQN: initial exploration rate."""
     epsilon_end: float = 0.05
