@@ -187,7 +187,7 @@ class RunDir:
     def load_checkpoint(self, folder: Path) -> tuple[dict[str, Any], dict[str, Any], dict]:
         """(policy state dict, agent state, trainer state) of the checkpoint in ``folder``."""
         policy_state = torch.load(folder / "policy.pt", weights_only=True)
-        agent_state = torch.load(folder / "agent.pt", weights_only=False)
+        agent_state = torch.load(folder / "agent.pt", weights_only=True)
         state = json.loads((folder / "state.json").read_text())
         return policy_state, agent_state, state
 
