@@ -1,7 +1,7 @@
 """Learning on the pendulum twin: R-TD3, RA-TD3, TD3, stack-TD3, SAC (and DQN, R-DQN on the
 discrete twin), several seeds, printed like the paper's Table I.
 
-    python bench/learning.py                                   # 5 algorithms x 3 seeds
+    python bench/learning.py                                   # 7 algorithms x 3 seeds
     python bench/learning.py --steps 20000 --seeds 0 --algos td3 r-td3   # a quick look
     python bench/learning.py --algos dqn r-dqn                 # the discrete pendulum
     python bench/learning.py --out runs/bench && robotkit plot runs/bench/* -o curves.png
@@ -28,7 +28,7 @@ from robotkit.train.config import TrainConfig
 from robotkit.train.loop import train
 from robotkit.train.rundir import RunDir
 
-DEFAULT_ALGOS = ("r-td3", "ra-td3", "td3", "stack-td3", "sac")
+DEFAULT_ALGOS = ("r-td3", "ra-td3", "td3", "stack-td3", "sac", "dqn", "r-dqn")
 
 
 def summarise(run_dirs: list[Path], solved: float) -> dict[str, object]:

@@ -94,21 +94,42 @@ _SHAPING = {
     "--device", default=None, help="twin (default), twin://ideal, mqtt://..., serial://..."
 )
 @click.option("--discrete", is_flag=True, help="Train on the robot's discrete env (dqn, r-dqn).")
-@click.option("--warmup-steps", type=click.IntRange(min=0), default=None)
-@click.option("--batch-size", type=click.IntRange(min=1), default=None)
-@click.option("--learning-rate", type=click.FloatRange(min=0, min_open=True), default=None)
-@click.option("--hidden", default=None, help="Actor/critic widths, e.g. 256,256.")
-@click.option("--grad-clip", default=None, help="Max gradient norm, or 'none'.")
-@click.option("--buffer-size", type=click.IntRange(min=2), default=None)
-@click.option("--eval-interval", type=click.IntRange(min=1), default=None)
-@click.option("--eval-episodes", type=click.IntRange(min=1), default=None)
-@click.option("--checkpoint-interval", type=click.IntRange(min=1), default=None)
-@click.option("--observation-norm", type=click.Choice(["bounds", "none"]), default=None)
-@click.option("--encoder-hidden", type=click.IntRange(min=1), default=None)
-@click.option("--encoder-layers", type=click.IntRange(min=1), default=None)
-@click.option("--recurrent-scale", type=click.FloatRange(min=0, min_open=True), default=None)
-@click.option("--encoder-seed", type=int, default=None)
-@click.option("--stack-k", type=click.IntRange(min=1), default=None)
+@click.option(
+    "--warmup-steps",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Random-action steps first [25000; DQN 10000].",
+)
+@click.option("--batch-size", type=click.IntRange(min=1), default=None, help="[256; DQN 128]")
+@click.option(
+    "--learning-rate",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Adam, every network [3e-4; DQN 2.5e-4].",
+)
+@click.option("--hidden", default=None, help="Actor/critic widths [256,256].")
+@click.option(
+    "--grad-clip", default=None, help="Max gradient norm or 'none' [R-/RA-: 0.1; others none]."
+)
+@click.option(
+    "--buffer-size", type=click.IntRange(min=2), default=None, help="Replay capacity [1000000]."
+)
+@click.option("--eval-interval", type=click.IntRange(min=1), default=None, help="[5000]")
+@click.option("--eval-episodes", type=click.IntRange(min=1), default=None, help="[10]")
+@click.option("--checkpoint-interval", type=click.IntRange(min=1), default=None, help="[10000]")
+@click.option(
+    "--observation-norm", type=click.Choice(["bounds", "none"]), default=None, help="[bounds]"
+)
+@click.option("--encoder-hidden", type=click.IntRange(min=1), default=None, help="GRU width [128].")
+@click.option("--encoder-layers", type=click.IntRange(min=1), default=None, help="GRU layers [3].")
+@click.option(
+    "--recurrent-scale",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Factor on the GRU's recurrent weights [1].",
+)
+@click.option("--encoder-seed", type=int, default=None, help="[--seed]")
+@click.option("--stack-k", type=click.IntRange(min=1), default=None, help="stack-td3 history [4].")
 @click.option("--threads", type=click.IntRange(min=1), default=None, help="torch threads [1].")
 @click.option(
     "--seed-replay",
