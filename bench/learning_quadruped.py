@@ -11,6 +11,7 @@ how many test episodes ended in a fall. Target (issue 7): R-TD3 walks forward at
     python bench/learning_quadruped.py                         # the full bench (hours)
     python bench/learning_quadruped.py --steps 2000 --seeds 0  # a smoke run (minutes)
     python bench/learning_quadruped.py --jobs 6                # one process per run
+    python bench/learning_quadruped.py --reuse                 # re-test runs in --out
 
 Needs the ``train`` extra (torch). Run directories go under ``--out``; a summary JSON
 is written there too.
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -109,19 +111,33 @@ def run_one(algo: str, seed: int, args: argparse.Namespace) -> RunResult:
         checkpoint_interval=min(10_000, args.steps),
     )
     run_dir = Path(args.out) / f"quadruped-{algo}-seed{seed}"
-    started = time.perf_counter()
-    result = train(config, run_dir)
-    minutes = (time.perf_counter() - started) / 60
+    if args.reuse and (run_dir / "config.json").is_file():
+        steps, minutes, last_eval = _finished(run_dir)
+    else:
+        started = time.perf_counter()
+        result = train(config, run_dir)
+        steps, last_eval = result.steps, result.last_eval_mean
+        minutes = (time.perf_counter() - started) / 60
     tested = test_policy(run_dir, seed, args.test_episodes)
     return RunResult(
         algo=algo,
         seed=seed,
-        steps=result.steps,
+        steps=steps,
         train_minutes=minutes,
-        last_eval_mean=result.last_eval_mean,
+        last_eval_mean=last_eval,
         run_dir=str(run_dir),
         **tested,
     )
+
+
+def _finished(run_dir: Path) -> tuple[int, float, float]:
+    """(steps, minutes, last eval mean) of a run trained earlier, from its metrics."""
+    from robotkit.train.rundir import RunDir
+
+    rows = RunDir.open(run_dir).read_metrics()
+    evals = [row["eval_mean"] for row in rows if not math.isnan(row["eval_mean"])]
+    last = rows[-1] if rows else {"steps": 0.0, "time_s": math.nan}
+    return int(last["steps"]), last["time_s"] / 60, evals[-1] if evals else math.nan
 
 
 def _row(r: RunResult) -> str:
@@ -143,6 +159,9 @@ def main() -> None:
     parser.add_argument("--test-episodes", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=1, help="runs trained in parallel")
     parser.add_argument("--out", default="runs/bench-learning-quadruped")
+    parser.add_argument(
+        "--reuse", action="store_true", help="test runs already in --out instead of training"
+    )
     args = parser.parse_args()
     Path(args.out).mkdir(parents=True, exist_ok=True)
 
@@ -184,7 +203,7 @@ def main() -> None:
             f"target (R-TD3 >= 1 m per episode and beats TD3): {verdict} "
             f"(R-TD3 {r:+.2f} m, TD3 {t:+.2f} m)"
         )
-    out = Path(args.out) / "summary.json"
+    out = Path(args.out) / f"summary-{'-'.join(args.algos)}.json"
     payload = {
         "steps": args.steps,
         "runs": [asdict(r) for r in results],
