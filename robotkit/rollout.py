@@ -33,6 +33,18 @@ class RolloutPolicy:
             raise FileNotFoundError(f"policy must be 'random', 'zero' or an ONNX file; {text!r}")
         return cls("onnx", path)
 
+    def discrete_mode(self, requested: bool) -> bool:
+        """The action mode to roll out in: an exported policy decides it itself."""
+        if self.kind != "onnx":
+            return requested
+        from robotkit.runtime import read_info
+
+        assert self.path is not None
+        discrete = read_info(self.path).discrete
+        if requested and not discrete:
+            raise ValueError(f"{self.path} is a continuous policy; drop --discrete")
+        return discrete
+
     def build(self, env: gym.Env[Any, Any], robot: str) -> PolicyFn:
         space = env.action_space
         if self.kind == "random":
@@ -74,9 +86,13 @@ def run_rollout(
     discrete: bool = False,
     device: str = "twin",
     video: str | Path | None = None,
+    max_steps: int | None = None,
 ) -> Iterator[EpisodeResult]:
-    """Roll ``policy`` out for ``episodes`` episodes; yields one result per episode."""
+    """Roll ``policy`` out for ``episodes`` episodes; yields one result per episode.
+
+    ``max_steps`` ends each episode early (rendering a whole episode takes a while)."""
     render_mode = "rgb_array" if video else None
+    discrete = policy.discrete_mode(discrete)
     env = gym.make(env_id_for(robot, discrete), device=device, render_mode=render_mode)
     try:
         env.action_space.seed(seed)
@@ -88,6 +104,7 @@ def run_rollout(
             while not done:
                 observation, reward, terminated, truncated, info = env.step(act(observation, start))
                 start, done = False, terminated or truncated
+                done = done or (max_steps is not None and steps + 1 >= max_steps)
                 total += float(reward)
                 steps += 1
                 if video and episode == 0:

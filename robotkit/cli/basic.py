@@ -39,6 +39,13 @@ def envs() -> None:
 @click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--discrete", is_flag=True, help="Use the robot's discrete action mode.")
+@click.option(
+    "--steps",
+    "max_steps",
+    type=click.IntRange(min=1),
+    default=None,
+    help="End each episode after this many steps (default: the robot's episode length).",
+)
 @click.option("--device", default="twin", show_default=True, help="twin, mqtt://..., serial://...")
 @click.option(
     "--video",
@@ -52,13 +59,16 @@ def rollout(
     episodes: int,
     seed: int,
     discrete: bool,
+    max_steps: int | None,
     device: str,
     video: str | None,
 ) -> None:
     """Run a policy on ROBOT and print each episode's return and safety trips."""
     try:
         chosen = RolloutPolicy.parse(policy)
-        for result in run_rollout(robot, chosen, episodes, seed, discrete, device, video):
+        for result in run_rollout(
+            robot, chosen, episodes, seed, discrete, device, video, max_steps
+        ):
             click.echo(
                 f"episode {result.episode}: return {result.episode_return:9.2f}  "
                 f"steps {result.steps}  safety trips {result.safety_trips}"

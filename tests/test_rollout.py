@@ -1,0 +1,43 @@
+"""``robotkit rollout`` with exported policies: the file decides the action mode."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from _policies import make_policy
+
+from robotkit.export import export_policy
+from robotkit.rollout import RolloutPolicy, run_rollout
+
+
+@pytest.fixture(scope="module")
+def discrete_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    directory = tmp_path_factory.mktemp("rollout")
+    return export_policy(make_policy("dqn"), directory / "dqn.onnx").path
+
+
+def test_discrete_policy_rolls_out_without_the_flag(discrete_policy: Path) -> None:
+    policy = RolloutPolicy.parse(str(discrete_policy))
+    (result,) = run_rollout("pendulum", policy, episodes=1)
+    assert result.steps == 500
+
+
+def test_zero_policy_on_the_discrete_env_holds_still() -> None:
+    (result,) = run_rollout("pendulum", RolloutPolicy.parse("zero"), episodes=1, discrete=True)
+    assert result.steps == 500 and result.safety_trips == 0
+
+
+def test_rollout_writes_the_first_episode_as_frames(tmp_path: Path) -> None:
+    (result,) = run_rollout(
+        "pendulum",
+        RolloutPolicy.parse("random"),
+        episodes=1,
+        video=tmp_path / "clip.png",
+        max_steps=12,
+    )
+    assert result.steps == 12
+    assert result.video is not None and result.video.is_dir()
+    frames = sorted(result.video.glob("frame_*.png"))
+    assert len(frames) == 12
+    assert frames[0].read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
