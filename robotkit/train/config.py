@@ -12,9 +12,9 @@ Defaults and where they come from (docs/training.md repeats this):
   critics and temperature, batch 256, τ 0.005, target entropy −dim(A).
 - DDPG: Fujimoto's ``OurDDPG.py`` (TD3 repo): lr 3e-4, batch 256, τ 0.005, one critic,
   exploration noise 0.1, here with the same 256-256 nets as TD3 for a fair comparison.
-- DQN: CleanRL's ``dqn.py`` (classic control): lr 2.5e-4, batch 128, hard target update
-  every 2,000 steps (CleanRL: 500), ε from 1 to 0.05 over half the run, one update every 10 steps, 10k
-  warm-up steps; Double-DQN targets (van Hasselt et al. 2016).
+- DQN: CleanRL's ``dqn.py`` (classic control): lr 2.5e-4, batch 128, ε from 1 to 0.05 over
+  half the run, one update every 10 steps, 10k warm-up steps; a hard target update every
+  2,000 steps (CleanRL: 500); Double-DQN targets (van Hasselt et al. 2016).
 """
 
 from __future__ import annotations
