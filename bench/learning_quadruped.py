@@ -13,6 +13,11 @@ how many test episodes ended in a fall. Target (issue 7): R-TD3 walks forward at
     python bench/learning_quadruped.py --jobs 6                # one process per run
     python bench/learning_quadruped.py --reuse                 # re-test runs in --out
 
+Measured while writing it (one seed, half the budget: 100,000 steps, 10 test episodes, a
+shared 2-core machine; not the full bench): R-TD3 0.36 ± 0.18 m, |Δa| 0.25, 3/10 falls,
+18 min; TD3 2.33 ± 1.29 m, |Δa| 0.41, 5/10 falls, 12 min. On this twin TD3 walked further
+at that budget and R-TD3 moved the servos about half as hard; the target is not shown.
+
 Needs the ``train`` extra (torch). Run directories go under ``--out``; a summary JSON
 is written there too.
 """
