@@ -170,3 +170,26 @@ def test_config_rejects_wrong_lengths_and_inverted_limits() -> None:
         QuadrupedMcuConfig(servo_home_rad=(0.0,) * 7)
     with pytest.raises(ValueError, match="lower < upper"):
         QuadrupedMcuConfig(joint_lower_rad=(2.0,) * 8)
+
+
+def test_reference_tick_reports_zero_yaw_delta_with_a_commanded_heading() -> None:
+    mcu = QuadrupedMcu(QuadrupedMcuConfig(heading_rad=0.5))
+    mcu.stop_servos()
+    tick(mcu, 0, yaw=1.0)
+    mcu.release_servos(1000)
+    first = tick(mcu, 2000, yaw=1.0)
+    assert first.observation[8] == pytest.approx(-0.5)  # yaw relative to the heading
+    assert first.observation[11] == 0.0  # Δyaw
+    turned = tick(mcu, 3000, yaw=1.1)
+    assert turned.observation[11] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("reading", ["pitch", "roll"])
+def test_a_failed_imu_read_nan_trips_tilt(reading: str) -> None:
+    mcu = QuadrupedMcu()
+    assert SafetyFlag.TILT in tick(mcu, 0, **{reading: math.nan}).safety
+
+
+def test_a_nan_battery_reading_goes_limp() -> None:
+    mcu = QuadrupedMcu()
+    assert tick(mcu, 0, battery_v=math.nan).limp

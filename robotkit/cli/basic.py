@@ -73,5 +73,7 @@ def rollout(
                 f"episode {result.episode}: return {result.episode_return:9.2f}  "
                 f"steps {result.steps}  safety trips {result.safety_trips}"
             )
+            if result.video is not None:
+                click.echo(f"wrote {result.video}")
     except (ValueError, FileNotFoundError) as error:
         raise click.ClickException(str(error)) from error

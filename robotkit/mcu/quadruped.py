@@ -241,7 +241,7 @@ class QuadrupedMcu:
         state = self._derived
         if state.rezero:
             state.yaw_reference = yaw_imu
-            state.yaw = 0.0
+            state.yaw = wrap_angle(-self.config.heading_rad)  # so this tick's Δyaw is 0
             state.x = x
             state.y = y
             state.rezero = False
@@ -279,10 +279,10 @@ class QuadrupedMcu:
         battery_limit = cfg.battery_cutoff_v
         if self.active & SafetyFlag.LOW_BATTERY:
             battery_limit += cfg.battery_hysteresis_v
-        if battery_v < battery_limit:
+        if not battery_v >= battery_limit:  # a NaN reading trips too
             newly |= SafetyFlag.LOW_BATTERY
-        if abs(pitch) > cfg.tilt_limit_rad or abs(roll) > cfg.tilt_limit_rad:
-            newly |= SafetyFlag.TILT
+        if not (abs(pitch) <= cfg.tilt_limit_rad and abs(roll) <= cfg.tilt_limit_rad):
+            newly |= SafetyFlag.TILT  # a NaN reading (failed IMU read) trips too
         if self.watchdog.expired(now_us) and not self.active & SafetyFlag.SERVO_STOP:
             newly |= SafetyFlag.WATCHDOG
         previous = self.active

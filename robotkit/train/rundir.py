@@ -102,8 +102,9 @@ class RunDir:
         return run
 
     @classmethod
-    def open(cls, path: Path) -> RunDir:
+    def open(cls, path: str | Path) -> RunDir:
         """The run in ``path``; ValueError if ``path`` is not a robotkit run directory."""
+        path = Path(path)
         config_path = path / "config.json"
         if not path.is_dir() or not config_path.is_file():
             raise ValueError(f"{path} is not a robotkit run directory (no config.json)")

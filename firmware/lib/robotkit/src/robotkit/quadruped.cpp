@@ -110,7 +110,7 @@ QuadrupedTick QuadrupedMcu::tick(int64_t now_us, const QuadrupedReadings& r) {
   // yaw, delta-yaw and delta-d (the tick that captures the reference reports zeros)
   if (rezero_) {
     yaw_reference_ = r.yaw;
-    yaw_ = 0.0;
+    yaw_ = wrap_angle(-cfg.heading_rad);  // so this tick's delta-yaw is 0
     x_ = r.x;
     y_ = r.y;
     rezero_ = false;
