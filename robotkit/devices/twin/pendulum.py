@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from robotkit.devices.base import Action, Reading
-from robotkit.devices.twin.plant import MujocoPlant
+from robotkit.devices.twin.base import TwinBase
 from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.pendulum import PendulumMcu, PendulumMcuConfig
 from robotkit.robots.pendulum import ARM_RANGE_RAD, PENDULUM
@@ -48,7 +48,7 @@ class NoiseSource:
         return low + (high - low) * value
 
 
-class PendulumTwin:
+class PendulumTwin(TwinBase):
     """Behaves as a pendulum board does, with the MuJoCo plant in place of the hardware.
 
     One :meth:`step` is one control period: the action reaches the MCU after the (jittered)
@@ -64,8 +64,8 @@ class PendulumTwin:
         realism: TwinRealism | None = None,
         mcu_config: PendulumMcuConfig | None = None,
     ) -> None:
+        super().__init__("pendulum", realism)
         self.discrete = discrete
-        self.realism = realism or TwinRealism()
         base = mcu_config or PendulumMcuConfig()
         self.mcu_config = PendulumMcuConfig(
             filter_alpha=base.filter_alpha,
@@ -76,19 +76,11 @@ class PendulumTwin:
             watchdog_timeout_us=base.watchdog_timeout_us,
         )
         self.mcu = PendulumMcu(self.mcu_config)
-        self.plant = MujocoPlant("pendulum")
-        self._substeps = self.plant.substeps(PENDULUM.control_period_s)
         self._arm_q = self.plant.joint_qpos_address("arm")
         self._pendulum_q = self.plant.joint_qpos_address("pendulum")
         self._pendulum_v = self.plant.joint_dof_address("pendulum")
         self._arm_v = self.plant.joint_dof_address("arm")
-        self._delay_steps = self._steps_for(self.realism.observation_delay_s)
-        self._rng = np.random.default_rng()
         self._noise = NoiseSource(self._rng)
-        self._seq = 0
-        self._ack_seq = -1
-        self._started = False
-        self._owed_s = 0.0
 
     # -- physics getters (dm_control style: names, not indices) ---------------------------
     def arm_angle(self) -> float:
@@ -106,9 +98,6 @@ class PendulumTwin:
     def pendulum_velocity_rev_s(self) -> float:
         return float(self.plant.data.qvel[self._pendulum_v]) / _TWO_PI
 
-    def now_us(self) -> int:
-        return round(self.plant.data.time * 1e6)
-
     # -- sensors --------------------------------------------------------------------------
     def _read_encoder(self) -> int:
         counts = self.realism.encoder_counts
@@ -123,9 +112,6 @@ class PendulumTwin:
         if self.realism.arm_noise_counts:
             exact += self._noise.normal() * self.realism.arm_noise_counts
         return min(full, max(0, round(exact)))
-
-    def _steps_for(self, seconds: float) -> int:
-        return min(self._substeps, max(0, round(seconds / self.plant.timestep_s)))
 
     def _set_servo(self, command: float) -> None:
         self.plant.data.ctrl[0] = command * ARM_RANGE_RAD
@@ -168,24 +154,10 @@ class PendulumTwin:
         self._seq = 0
         self._ack_seq = -1
 
-    def _tick_after(self, steps: int) -> Reading:
-        self.plant.step(steps)
-        return self._tick()
+    def _uniform(self, low: float, high: float) -> float:
+        return self._noise.uniform(low, high)
 
-    def step(self, action: Action) -> Reading:
-        latency = self.realism.action_latency_s
-        if self.realism.action_jitter_s:
-            jitter = self.realism.action_jitter_s
-            latency += self._noise.uniform(-jitter, jitter)
-        latency_steps = self._steps_for(latency)
-        self.plant.step(latency_steps)
-        self.apply(action)
-        sample_steps = max(0, self._substeps - latency_steps - self._delay_steps)
-        reading = self._tick_after(sample_steps)
-        self.plant.step(self._substeps - latency_steps - sample_steps)
-        return reading
-
-    # -- real time (``robotkit sim-device`` without --lockstep) -----------------------------
+    # -- actions ---------------------------------------------------------------------------
     def apply(self, action: Action) -> None:
         """Hand an action to the MCU now: it filters and limits it and the servo takes the
         new set point at once (what the board does when an action arrives)."""
@@ -195,24 +167,3 @@ class PendulumTwin:
             command = self.mcu.on_action(float(np.asarray(action).reshape(-1)[0]), self.now_us())
         self._set_servo(command)
         self._ack_seq = self._seq
-
-    def advance(self, seconds: float) -> None:
-        """Let ``seconds`` of simulated time pass (whole physics steps; the rest is owed)."""
-        self._owed_s += seconds
-        steps = math.floor(self._owed_s / self.plant.timestep_s + 1e-9)
-        if steps > 0:
-            self.plant.step(steps)
-            self._owed_s -= steps * self.plant.timestep_s
-
-    def sample(self) -> Reading:
-        """A stream tick now: the MCU samples, derives and runs its safety loop."""
-        return self._tick()
-
-    def render(self) -> np.ndarray:
-        return self.plant.render()
-
-    def warnings(self) -> dict[str, int]:
-        return self.plant.warnings()
-
-    def close(self) -> None:
-        self.plant.close()

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from robotkit.devices.base import Action, Reading
-from robotkit.devices.twin.plant import MujocoPlant
+from robotkit.devices.twin.base import TwinBase
 from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.quadruped import QuadrupedMcu, QuadrupedMcuConfig, QuadrupedTick
 from robotkit.robots.quadruped import (
@@ -29,7 +29,7 @@ reset must put the robot back on its feet."""
 _ACTUATION = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
 
 
-class QuadrupedTwin:
+class QuadrupedTwin(TwinBase):
     """Behaves as a quadruped board does, with the MuJoCo plant in place of the hardware.
 
     One :meth:`step` is one 50 ms control period: the action reaches the MCU after the
@@ -58,7 +58,7 @@ class QuadrupedTwin:
     ) -> None:
         if discrete:
             raise ValueError("the quadruped has no discrete actions")
-        self.realism = realism or TwinRealism()
+        super().__init__("quadruped", realism)
         base = mcu_config or QuadrupedMcuConfig()
         self.mcu_config = replace(base, feedback_counts=self.realism.arm_counts)
         self.mcu = QuadrupedMcu(self.mcu_config)
@@ -66,22 +66,14 @@ class QuadrupedTwin:
         """Battery voltage the MCU reads; lower it below the cut-off to see the servos go limp."""
         self.start_noise_rad = start_noise_rad
         self.camera = camera
-        self.plant = MujocoPlant("quadruped")
-        self._substeps = self.plant.substeps(QUADRUPED.control_period_s)
         model = self.plant.model
         self._servo_q = np.array([self.plant.joint_qpos_address(n) for n in SERVO_NAMES])
         self._actuators = np.array([model.actuator(n).id for n in SERVO_NAMES])
         self._root_q = self.plant.joint_qpos_address("root")
         self._torso = model.body("torso").id
         self._imu = model.site("imu").id
-        self._delay_steps = self._steps_for(self.realism.observation_delay_s)
-        self._rng = np.random.default_rng()
         self._drift_sign = 1.0
         self._episode_start_s = 0.0
-        self._seq = 0
-        self._ack_seq = -1
-        self._owed_s = 0.0
-        self._started = False
 
     # -- physics getters (dm_control style: names, not indices) ---------------------------
     def servo_angles(self) -> np.ndarray:
@@ -104,9 +96,6 @@ class QuadrupedTwin:
         pitch = math.asin(max(-1.0, min(1.0, -r[6])))
         roll = math.atan2(r[7], r[8])
         return yaw, pitch, roll
-
-    def now_us(self) -> int:
-        return round(self.plant.data.time * 1e6)
 
     def fallen(self) -> bool:
         _, pitch, roll = self.orientation()
@@ -133,9 +122,6 @@ class QuadrupedTwin:
             d_yaw, d_pitch, d_roll = self._rng.normal(0.0, noise, 3)
             yaw, pitch, roll = yaw + d_yaw, pitch + d_pitch, roll + d_roll
         return yaw, pitch, roll
-
-    def _steps_for(self, seconds: float) -> int:
-        return min(self._substeps, max(0, round(seconds / self.plant.timestep_s)))
 
     def _drive(self, set_points: tuple[float, ...], limp: bool) -> None:
         self.plant.data.ctrl[self._actuators] = set_points
@@ -164,10 +150,6 @@ class QuadrupedTwin:
             ack_seq=self._ack_seq,
             safety=tick.safety,
         )
-
-    def _tick_after(self, steps: int) -> Reading:
-        self.plant.step(steps)
-        return self._tick()
 
     # -- device interface ------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Reading:
@@ -203,20 +185,7 @@ class QuadrupedTwin:
         self._seq = 0
         self._ack_seq = -1
 
-    def step(self, action: Action) -> Reading:
-        latency = self.realism.action_latency_s
-        if self.realism.action_jitter_s:
-            jitter = self.realism.action_jitter_s
-            latency += self._rng.uniform(-jitter, jitter)
-        latency_steps = self._steps_for(latency)
-        self.plant.step(latency_steps)
-        self.apply(action)
-        sample_steps = max(0, self._substeps - latency_steps - self._delay_steps)
-        reading = self._tick_after(sample_steps)
-        self.plant.step(self._substeps - latency_steps - sample_steps)
-        return reading
-
-    # -- real time (``robotkit sim-device`` without --lockstep) -----------------------------
+    # -- actions ---------------------------------------------------------------------------
     def apply(self, action: Action) -> None:
         """Hand an action to the MCU now: it filters, maps and clamps it and the servos
         take the new set points at once (what the board does when an action arrives)."""
@@ -224,24 +193,3 @@ class QuadrupedTwin:
         set_points = self.mcu.on_action(values.tolist(), self.now_us())
         self.plant.data.ctrl[self._actuators] = set_points
         self._ack_seq = self._seq
-
-    def advance(self, seconds: float) -> None:
-        """Let ``seconds`` of simulated time pass (whole physics steps; the rest is owed)."""
-        self._owed_s += seconds
-        steps = math.floor(self._owed_s / self.plant.timestep_s)
-        if steps > 0:
-            self.plant.step(steps)
-            self._owed_s -= steps * self.plant.timestep_s
-
-    def sample(self) -> Reading:
-        """A stream tick now: the MCU samples, derives and runs its safety loop."""
-        return self._tick()
-
-    def render(self) -> np.ndarray:
-        return self.plant.render(camera=self.camera)
-
-    def warnings(self) -> dict[str, int]:
-        return self.plant.warnings()
-
-    def close(self) -> None:
-        self.plant.close()

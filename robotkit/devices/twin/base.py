@@ -1,0 +1,101 @@
+"""What every twin shares: its plant, the lockstep control period and real-time stepping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robotkit.devices.base import Action, Reading
+from robotkit.devices.twin.plant import MujocoPlant
+from robotkit.devices.twin.realism import TwinRealism
+from robotkit.robots.base import RobotSpec
+
+
+class TwinBase:
+    """A board's behaviour with a MuJoCo plant in place of the hardware.
+
+    A robot's twin supplies :meth:`apply` (hand an action to its virtual MCU) and
+    :meth:`_tick` (one stream tick: sample the sensors, let the MCU derive, return the
+    reading), plus ``reset``. This class turns those into the device interface: one
+    lockstep :meth:`step` per control period, and :meth:`advance`/:meth:`sample` for
+    serving the twin in real time.
+    """
+
+    spec: RobotSpec
+    camera = "front"
+
+    def __init__(self, robot: str, realism: TwinRealism | None) -> None:
+        self.realism = realism or TwinRealism()
+        self.plant = MujocoPlant(robot)
+        self._substeps = self.plant.substeps(self.spec.control_period_s)
+        self._delay_steps = self._steps_for(self.realism.observation_delay_s)
+        self._rng = np.random.default_rng()
+        self._seq = 0
+        self._ack_seq = -1
+        self._owed_s = 0.0
+        self._started = False
+
+    # -- for the robot's twin ---------------------------------------------------------------
+    def apply(self, action: Action) -> None:
+        """Hand an action to the MCU now (what the board does when an action arrives); the
+        twin then counts it as applied (``ack_seq``)."""
+        raise NotImplementedError
+
+    def _tick(self) -> Reading:
+        raise NotImplementedError
+
+    def _uniform(self, low: float, high: float) -> float:
+        """One uniform draw from the twin's generator (a twin may draw from a faster source)."""
+        return float(self._rng.uniform(low, high))
+
+    # -- shared -----------------------------------------------------------------------------
+    def now_us(self) -> int:
+        return round(self.plant.data.time * 1e6)
+
+    def _steps_for(self, seconds: float) -> int:
+        """Whole physics steps in ``seconds``, at most one control period's worth."""
+        return min(self._substeps, max(0, round(seconds / self.plant.timestep_s)))
+
+    def _tick_after(self, steps: int) -> Reading:
+        self.plant.step(steps)
+        return self._tick()
+
+    def step(self, action: Action) -> Reading:
+        """One control period: the action reaches the MCU after the (jittered) latency, the
+        servos move, and the period ends with a stream tick (sampled ``observation_delay_s``
+        before its end)."""
+        latency = self.realism.action_latency_s
+        if self.realism.action_jitter_s:
+            jitter = self.realism.action_jitter_s
+            latency += self._uniform(-jitter, jitter)
+        latency_steps = self._steps_for(latency)
+        self.plant.step(latency_steps)
+        self.apply(action)
+        sample_steps = max(0, self._substeps - latency_steps - self._delay_steps)
+        reading = self._tick_after(sample_steps)
+        self.plant.step(self._substeps - latency_steps - sample_steps)
+        return reading
+
+    # -- real time (``robotkit sim-device`` without --lockstep) -----------------------------
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass (whole physics steps; the rest is owed)."""
+        self._owed_s += seconds
+        steps = math.floor(self._owed_s / self.plant.timestep_s + 1e-9)
+        if steps > 0:
+            self.plant.step(steps)
+            self._owed_s -= steps * self.plant.timestep_s
+
+    def sample(self) -> Reading:
+        """A stream tick now: the MCU samples, derives and runs its safety loop."""
+        return self._tick()
+
+    def render(self) -> np.ndarray:
+        return self.plant.render(camera=self.camera)
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far (empty when the physics is healthy)."""
+        return self.plant.warnings()
+
+    def close(self) -> None:
+        self.plant.close()
