@@ -53,7 +53,7 @@ class RolloutPolicy:
             zero = (
                 len(env.unwrapped.robot.discrete_actions) // 2  # type: ignore[attr-defined]
                 if isinstance(space, gym.spaces.Discrete)
-                else np.zeros(space.shape, dtype=np.float32)
+                else np.zeros(space.shape or (), dtype=np.float32)
             )
             return lambda observation, start: zero
         from robotkit.runtime import OnnxPolicy
@@ -109,7 +109,9 @@ def run_rollout(
                 steps += 1
                 if video and episode == 0:
                     frames.append(env.render())  # type: ignore[arg-type]
-            written = write_video(video, frames, env.metadata["render_fps"]) if frames else None
+            written = None
+            if video is not None and frames:
+                written = write_video(video, frames, env.metadata["render_fps"])
             yield EpisodeResult(episode, total, steps, info["episode_safety_trips"], written)
     finally:
         env.close()

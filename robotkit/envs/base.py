@@ -46,8 +46,10 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         self.terminal_safety = terminal_safety
         self._terminal_mask = int(terminal_safety)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / spec.control_period_s)}
+        self._observation_low = spec.observation_low
+        self._observation_high = spec.observation_high
         self.observation_space = gym.spaces.Box(
-            spec.observation_low, spec.observation_high, dtype=np.float32
+            self._observation_low, self._observation_high, dtype=np.float32
         )
         self.action_space: gym.spaces.Space[Any]
         if discrete:
@@ -65,7 +67,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
 
     def _observation(self, reading: Reading) -> np.ndarray:
         clipped: np.ndarray = np.clip(
-            reading.observation, self.observation_space.low, self.observation_space.high
+            reading.observation, self._observation_low, self._observation_high
         )
         return clipped.astype(np.float32, copy=False)
 

@@ -21,7 +21,7 @@ def make_twin(spec: RobotSpec, url: str, discrete: bool, **options: Any) -> Devi
     if spec.name == "quadruped":
         from robotkit.devices.twin.quadruped import QuadrupedTwin
 
-        return QuadrupedTwin(**options)  # type: ignore[no-any-return]
+        return QuadrupedTwin(**options)
     raise ValueError(f"no twin for robot {spec.name!r}")
 
 

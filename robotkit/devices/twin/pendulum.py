@@ -10,6 +10,7 @@ from robotkit.devices.base import Action, Reading
 from robotkit.devices.twin.base import TwinBase
 from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.pendulum import PendulumMcu, PendulumMcuConfig
+from robotkit.robots.base import RobotSpec
 from robotkit.robots.pendulum import ARM_RANGE_RAD, PENDULUM
 
 SERVO_STOP_S = 2.0
@@ -56,7 +57,7 @@ class PendulumTwin(TwinBase):
     whose reading the MCU derives from quantised, noisy sensors over measured time.
     """
 
-    spec = PENDULUM
+    spec: RobotSpec = PENDULUM
 
     def __init__(
         self,

@@ -12,6 +12,7 @@ from robotkit.devices.base import Action, Reading
 from robotkit.devices.twin.base import TwinBase
 from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.quadruped import QuadrupedMcu, QuadrupedMcuConfig, QuadrupedTick
+from robotkit.robots.base import RobotSpec
 from robotkit.robots.quadruped import (
     BATTERY_NOMINAL_V,
     QUADRUPED,
@@ -44,7 +45,7 @@ class QuadrupedTwin(TwinBase):
     for 2 s of simulated time while the MCU keeps streaming.
     """
 
-    spec = QUADRUPED
+    spec: RobotSpec = QUADRUPED
     discrete = False
 
     def __init__(
