@@ -66,8 +66,8 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         self._episode_steps = 0
 
     def _observation(self, reading: Reading) -> np.ndarray:
-        clipped: np.ndarray = np.clip(
-            reading.observation, self._observation_low, self._observation_high
+        clipped: np.ndarray = np.minimum(
+            np.maximum(reading.observation, self._observation_low), self._observation_high
         )
         return clipped.astype(np.float32, copy=False)
 
@@ -89,7 +89,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
             raise ValueError(f"action must have shape {expected}, got shape {value.shape}")
         if not np.all(np.isfinite(value)):
             raise ValueError(f"action must be finite, got {value}")
-        return np.clip(value, -1.0, 1.0)
+        return np.minimum(np.maximum(value, -1.0), 1.0)  # np.clip's wrapper costs more
 
     def _info(self, reading: Reading, terms: dict[str, float]) -> dict[str, Any]:
         flags = int(reading.safety)  # plain int: IntFlag arithmetic is slow on the hot path

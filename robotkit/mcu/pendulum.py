@@ -63,16 +63,29 @@ class PendulumTick:
     """Safety bits raised since the previous tick (or still in force)."""
 
 
+# Plain-int copies of the bits: IntFlag arithmetic costs microseconds per operation, and the
+# twin runs this code every control step.
+_ARM_LIMIT = int(SafetyFlag.ARM_LIMIT)
+_SPIN = int(SafetyFlag.SPIN)
+_WATCHDOG = int(SafetyFlag.WATCHDOG)
+_SERVO_STOP = int(SafetyFlag.SERVO_STOP)
+_HALTING = int(HALTING)
+
+
 class PendulumMcu:
-    """One pendulum board's logic, fed with raw readings and device time in µs."""
+    """One pendulum board's logic, fed with raw readings and device time in µs.
+
+    ``active`` (halting conditions in force) and ``pending`` (bits to report with the next
+    observation) hold :class:`SafetyFlag` bits as plain ints.
+    """
 
     def __init__(self, config: PendulumMcuConfig | None = None) -> None:
         self.config = config or PendulumMcuConfig()
         self.filter = ExponentialFilter(self.config.filter_alpha)
         self.watchdog = CommandWatchdog(self.config.watchdog_timeout_us)
         self.raw_command = 0.0
-        self.active = SafetyFlag.NONE  # halting conditions in force
-        self.pending = SafetyFlag.NONE  # bits to report with the next observation
+        self.active = 0
+        self.pending = 0
         self._previous: tuple[int, int, int] | None = None  # (time µs, encoder, arm counts)
 
     # -- actions -------------------------------------------------------------------------
@@ -81,8 +94,8 @@ class PendulumMcu:
         if not math.isfinite(value):
             raise ValueError(f"action must be finite, got {value}")
         self.watchdog.feed(now_us)
-        self.active &= ~SafetyFlag.WATCHDOG
-        if self.active & HALTING:
+        self.active &= ~_WATCHDOG
+        if self.active & _HALTING:
             return self.filter.value
         self.raw_command = min(1.0, max(-1.0, value))
         return self._filtered_set_point()
@@ -99,7 +112,7 @@ class PendulumMcu:
         value = self.filter.update(self.raw_command)
         limit = self.config.arm_soft_limit
         if abs(value) > limit:
-            self.pending |= SafetyFlag.ARM_LIMIT
+            self.pending |= _ARM_LIMIT
             self.filter.value = math.copysign(limit, value)
             self.raw_command = self.filter.value
         return self.filter.value
@@ -107,7 +120,7 @@ class PendulumMcu:
     # -- servo stop between episodes -----------------------------------------------------
     def stop_servo(self, arm: int) -> float:
         """Stop the servo where the arm is now (the pause between episodes)."""
-        self.active |= SafetyFlag.SERVO_STOP
+        self.active |= _SERVO_STOP
         return self._hold_at(arm)
 
     def release_servo(self, now_us: int) -> None:
@@ -115,7 +128,7 @@ class PendulumMcu:
 
         Releasing counts as hearing from the host, so the watchdog starts afresh.
         """
-        self.active &= ~SafetyFlag.SERVO_STOP
+        self.active &= ~_SERVO_STOP
         self.raw_command = self.filter.value
         self.watchdog.feed(now_us)
 
@@ -125,7 +138,7 @@ class PendulumMcu:
         value = self.arm_counts_to_angle(arm) / ARM_RANGE_RAD
         limit = self.config.arm_soft_limit
         if abs(value) > limit:
-            self.pending |= SafetyFlag.ARM_LIMIT
+            self.pending |= _ARM_LIMIT
             value = math.copysign(limit, value)
         self.filter.value = value
         self.raw_command = value
@@ -162,17 +175,17 @@ class PendulumMcu:
     def tick(self, now_us: int, encoder: int, arm: int) -> PendulumTick:
         """One stream tick from raw readings (encoder count, arm ADC count)."""
         pendulum_rev_s, arm_rad_s = self.derive(now_us, encoder, arm)
-        newly_halted = SafetyFlag.NONE
+        newly_halted = 0
         if abs(pendulum_rev_s) >= self.config.spin_limit_rev_s:
-            newly_halted |= SafetyFlag.SPIN
-        if self.watchdog.expired(now_us) and not self.active & SafetyFlag.SERVO_STOP:
-            newly_halted |= SafetyFlag.WATCHDOG
-        was_halted = bool(self.active & HALTING)
-        self.active = (self.active & SafetyFlag.SERVO_STOP) | newly_halted
+            newly_halted |= _SPIN
+        if self.watchdog.expired(now_us) and not self.active & _SERVO_STOP:
+            newly_halted |= _WATCHDOG
+        was_halted = bool(self.active & _HALTING)
+        self.active = (self.active & _SERVO_STOP) | newly_halted
         if newly_halted and not was_halted:
             self._hold_at(arm)
-        reported = self.pending | self.active
-        self.pending = SafetyFlag.NONE
+        reported = SafetyFlag(self.pending | self.active)
+        self.pending = 0
         theta = counts_to_angle(encoder, self.config.encoder_counts)
         observation = (
             math.cos(theta),
