@@ -10,49 +10,11 @@ pytest processes never race in one build folder.
 from __future__ import annotations
 
 import configparser
-import fcntl
 import re
-import shutil
 import subprocess
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
-from pathlib import Path
 
-import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-FIRMWARE = ROOT / "firmware"
-BUILD = FIRMWARE / "build"
-
-
-@contextmanager
-def build_lock() -> Iterator[None]:
-    BUILD.mkdir(parents=True, exist_ok=True)
-    with (BUILD / ".lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
-def make(target: str, *variables: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    if shutil.which("make") is None:
-        pytest.skip("make is not installed")
-    with build_lock():
-        return subprocess.run(
-            ["make", "-j1", "-C", str(FIRMWARE), target, f"BUILD={BUILD}", *variables],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
-        )
-
-
-def need(tool: str) -> None:
-    if shutil.which(tool) is None:
-        pytest.skip(f"{tool} is not installed")
+from _firmware import BUILD, FIRMWARE, make, need
 
 
 def test_message_table_is_generated_from_messages_json() -> None:

@@ -3,39 +3,18 @@ one-line errors. The console runs as a host program built from firmware/lib."""
 
 from __future__ import annotations
 
-import fcntl
 import queue
 import shutil
 import subprocess
 import threading
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
+from _firmware import build_host_program
 from click.testing import CliRunner
 
 from robotkit.cli import main
 from robotkit.cli.firmware import Provisioning, ProvisioningError, parse_broker, provision
-
-FIRMWARE = Path(__file__).resolve().parents[1] / "firmware"
-BUILD = FIRMWARE / "build"
-
-
-def build_console_host() -> Path:
-    """``make console-host`` under the same lock as tests/test_firmware.py's builds."""
-    BUILD.mkdir(parents=True, exist_ok=True)
-    with (BUILD / ".lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        result = subprocess.run(
-            ["make", "-j1", "-C", str(FIRMWARE), "console-host", f"BUILD={BUILD}"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=False,
-        )
-        fcntl.flock(lock, fcntl.LOCK_UN)
-    assert result.returncode == 0, (result.stdout + result.stderr)[-3000:]
-    return BUILD / "native" / "console_host"
 
 
 class PipeLink:
@@ -68,7 +47,7 @@ def console() -> Iterator[PipeLink]:
     if shutil.which("g++") is None or shutil.which("make") is None:
         pytest.skip("g++ or make is not installed")
     process = subprocess.Popen(
-        [str(build_console_host())],
+        [str(build_host_program("console-host", "console_host"))],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

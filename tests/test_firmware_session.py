@@ -8,48 +8,27 @@ This is the board's protocol side end to end, without a board: what the twin ser
 
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 import subprocess
 import tty
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _firmware import build_host_program
 
 from robotkit.devices.remote import RemoteDevice, RemoteOptions
 from robotkit.devices.transports.serial import FdStream, SerialTransport
 from robotkit.mcu import SafetyFlag
 from robotkit.robots.pendulum import PENDULUM
 
-FIRMWARE = Path(__file__).resolve().parents[1] / "firmware"
-BUILD = FIRMWARE / "build"
-
-
-def build_board_host() -> Path:
-    """``make board-host`` under the same lock as the other firmware builds."""
-    BUILD.mkdir(parents=True, exist_ok=True)
-    with (BUILD / ".lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        result = subprocess.run(
-            ["make", "-j1", "-C", str(FIRMWARE), "board-host", f"BUILD={BUILD}"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=False,
-        )
-        fcntl.flock(lock, fcntl.LOCK_UN)
-    assert result.returncode == 0, (result.stdout + result.stderr)[-3000:]
-    return BUILD / "native" / "board_host"
-
 
 @pytest.fixture
 def board() -> Iterator[SerialTransport]:
     if shutil.which("g++") is None or shutil.which("make") is None:
         pytest.skip("g++ or make is not installed")
-    program = build_board_host()
+    program = build_host_program("board-host", "board_host")
     master, slave = os.openpty()
     tty.setraw(slave)
     process = subprocess.Popen([str(program)], stdin=slave, stdout=slave, close_fds=True)

@@ -9,6 +9,7 @@ import numpy as np
 from robotkit.devices.base import Action, Reading
 from robotkit.devices.twin.plant import MujocoPlant
 from robotkit.devices.twin.realism import TwinRealism
+from robotkit.mcu.core import SafetyFlag
 from robotkit.robots.base import RobotSpec
 
 
@@ -56,6 +57,17 @@ class TwinBase:
     def _steps_for(self, seconds: float) -> int:
         """Whole physics steps in ``seconds``, at most one control period's worth."""
         return min(self._substeps, max(0, round(seconds / self.plant.timestep_s)))
+
+    def _reading(self, observation: tuple[float, ...], safety: SafetyFlag) -> Reading:
+        """The next observation message: numbered, stamped, acknowledging the last action."""
+        self._seq += 1
+        return Reading(
+            observation=np.asarray(observation, dtype=np.float32),
+            device_time_us=self.now_us(),
+            seq=self._seq,
+            ack_seq=self._ack_seq,
+            safety=safety,
+        )
 
     def _tick_after(self, steps: int) -> Reading:
         self.plant.step(steps)

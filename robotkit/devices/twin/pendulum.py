@@ -119,14 +119,7 @@ class PendulumTwin(TwinBase):
 
     def _tick(self) -> Reading:
         tick = self.mcu.tick(self.now_us(), self._read_encoder(), self._read_arm())
-        self._seq += 1
-        return Reading(
-            observation=np.asarray(tick.observation, dtype=np.float32),
-            device_time_us=self.now_us(),
-            seq=self._seq,
-            ack_seq=self._ack_seq,
-            safety=tick.safety,
-        )
+        return self._reading(tick.observation, tick.safety)
 
     # -- device interface ------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Reading:

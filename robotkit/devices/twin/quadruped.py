@@ -143,14 +143,7 @@ class QuadrupedTwin(TwinBase):
             self.battery_voltage_v,
         )
         self._drive(tick.set_points_rad, tick.limp)
-        self._seq += 1
-        return Reading(
-            observation=np.asarray(tick.observation, dtype=np.float32),
-            device_time_us=self.now_us(),
-            seq=self._seq,
-            ack_seq=self._ack_seq,
-            safety=tick.safety,
-        )
+        return self._reading(tick.observation, tick.safety)
 
     # -- device interface ------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Reading:
