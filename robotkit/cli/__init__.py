@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "train": "robotkit.cli.train:train",
     "plot": "robotkit.cli.train:plot",
     "encoder-memory": "robotkit.cli.train:encoder_memory",
+    "eval": "robotkit.cli.train:evaluate_run",
     "export": "robotkit.cli.export:export",
     "run": "robotkit.cli.export:run",
     "sim-device": "robotkit.cli.device:sim_device",

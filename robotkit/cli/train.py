@@ -12,7 +12,7 @@ from typing import Any
 import click
 
 from robotkit.agents.registry import ALGORITHMS, get_algo
-from robotkit.robots import robot_names
+from robotkit.robots import get_robot, robot_names
 
 
 def _need_torch() -> None:
@@ -322,3 +322,44 @@ def encoder_memory(
     click.echo(description)
     click.echo(report.table(every=max(1, max_lag // 20)))
     click.echo(f"memory horizon: {report.horizon} steps (effect >= {threshold:g} of its peak)")
+
+
+@click.command("eval")
+@click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
+@click.option(
+    "--checkpoint", default="latest", show_default=True, help="'latest' or a step_... folder."
+)
+@click.option("--seed", type=int, default=None, help="Seed of the first reset [the run's + 100].")
+@click.option("--device", default=None, help="twin, mqtt://..., serial://... [the run's device].")
+def evaluate_run(
+    run_dir: Path, episodes: int, checkpoint: str, seed: int | None, device: str | None
+) -> None:
+    """Evaluate the policy of RUN_DIR without exploration and print each episode's return."""
+    _need_torch()
+    from robotkit.devices import DeviceError
+    from robotkit.train.loop import evaluate, make_env
+    from robotkit.train.rundir import RunDir
+
+    try:
+        run = RunDir.open(run_dir)
+        policy = run.load_policy(checkpoint)
+        config = run.config
+        if device is not None:
+            config = dataclasses.replace(config, device=device)
+        env = make_env(config)
+        try:
+            first_seed = config.seed + 100 if seed is None else seed
+            mean, std, returns = evaluate(policy, env, episodes, first_seed)
+        finally:
+            env.close()
+    except (ValueError, OSError, DeviceError) as error:
+        raise click.ClickException(str(error).splitlines()[0]) from error
+    for index, episode_return in enumerate(returns):
+        click.echo(f"episode {index}: return {episode_return:9.2f}")
+    solved_return = get_robot(config.robot).solved_return
+    solved = solved_return is not None and mean >= solved_return
+    click.echo(
+        f"{config.robot} {config.algo}: mean return {mean:.1f} ± {std:.1f} over {episodes} "
+        f"episodes{' (solved)' if solved else ''}"
+    )
