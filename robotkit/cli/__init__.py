@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "sim-device": "robotkit.cli.device:sim_device",
     "calibrate": "robotkit.cli.device:calibrate",
     "flash": "robotkit.cli.firmware:flash",
+    "bench": "robotkit.cli.bench:bench",
 }
 
 
