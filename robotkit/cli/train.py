@@ -69,6 +69,7 @@ _SHAPING = {
     "encoder_seed": "encoder_seed",
     "stack_k": "stack_k",
     "threads": "torch_threads",
+    "learner": "learner",
     "seed_replay": "seed_replay",
 }
 
@@ -136,6 +137,13 @@ _SHAPING = {
     type=click.Path(file_okay=False, exists=True),
     default=None,
     help="Start from the replay of an earlier run (same robot and encoder).",
+)
+@click.option(
+    "--learner",
+    type=click.Choice(["auto", "inline", "thread"]),
+    default=None,
+    help="Updates between env steps (inline) or beside the control loop (thread) "
+    "[auto: thread on a real device].",
 )
 @click.option("--quiet", is_flag=True, help="No progress line.")
 def train(

@@ -29,6 +29,9 @@ from robotkit.agents.registry import get_algo
 OBSERVATION_NORMS = ("bounds", "none")
 
 
+LEARNERS = ("auto", "inline", "thread")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run depends on. ``None`` fields take the algorithm's default
@@ -110,6 +113,16 @@ class TrainConfig:
     """Raise glibc's malloc trim/mmap thresholds for the process (``robotkit.train.speed``)."""
     seed_replay: str | None = None
     """A run directory whose replay seeds this run's (its encoder is adopted too)."""
+    learner: str = "auto"
+    """Where gradient updates run: ``inline`` (between env steps; reproducible), ``thread``
+    (beside the control loop, so an update never stretches a fixed control period), or
+    ``auto``: ``thread`` on a real device, ``inline`` on the twin."""
+
+    def learner_thread(self) -> bool:
+        """Whether updates run on a thread beside the control loop."""
+        if self.learner == "auto":
+            return not self.device.startswith("twin")
+        return self.learner == "thread"
 
     def resolved(self) -> TrainConfig:
         """The config with every ``None`` default filled in for its algorithm; validated."""
@@ -162,6 +175,8 @@ class TrainConfig:
             raise ValueError("gamma and tau must lie in (0, 1]")
         if self.grad_clip is not None and self.grad_clip < 0:
             raise ValueError(f"grad-clip must be >= 0 (0: no clipping), got {self.grad_clip}")
+        if self.learner not in LEARNERS:
+            raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {self.learner!r}")
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
 

@@ -8,6 +8,7 @@ in env steps. The update rules live in ``robotkit.agents``; this file knows none
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import shutil
@@ -29,6 +30,7 @@ from robotkit.devices import DeviceTimeout
 from robotkit.envs import env_id_for
 from robotkit.robots import get_robot
 from robotkit.train.config import TrainConfig
+from robotkit.train.learner import BackgroundLearner
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import tune_allocator
@@ -149,6 +151,7 @@ class Trainer:
     ) -> None:
         self.config, self.run = prepare_config(config, run_dir, resume)
         self.created = not resume
+        self.learner: BackgroundLearner | None = None
         c = self.config
         torch.set_num_threads(c.torch_threads)
         if c.tune_allocator:
@@ -235,6 +238,8 @@ class Trainer:
 
     def save_checkpoint(self) -> Path:
         """Write a checkpoint of the current step (atomic; see ``RunDir``)."""
+        if self.learner is not None:
+            self.learner.drain()  # the agent's state is then that of the owed updates done
         state = {
             "step": self.step,
             "episode": self.episode,
@@ -263,8 +268,14 @@ class Trainer:
                 shutil.rmtree(self.run.path, ignore_errors=True)
             raise
         eval_env = make_env(c) if twin else env
+        if c.learner_thread():
+            assert c.batch_size is not None
+            learner_rng = np.random.default_rng(self.rng.integers(2**63))
+            self.learner = BackgroundLearner(self.agent, self.replay, c.batch_size, learner_rng)
         try:
             self._loop(env, eval_env, separate_eval=twin)
+            if self.learner is not None:
+                self.learner.drain()
         except DeviceTimeout as error:
             self.save_checkpoint()
             raise TrainingStopped(
@@ -278,6 +289,9 @@ class Trainer:
                 f"interrupted at step {self.step}; checkpoint saved", self.run.path, self.step
             ) from error
         finally:
+            if self.learner is not None:
+                self.learner.close()
+                self.learner = None
             env.close()
             if eval_env is not env:
                 eval_env.close()
@@ -325,9 +339,13 @@ class Trainer:
                 started[0] = True
             observation, _ = env.reset(seed=seed)
             feature, state = encode(observation, stepper.initial_state())
-            replay.start_episode(feature)
+            with replay_lock:
+                replay.start_episode(feature)
             return feature, state
 
+        learner = self.learner
+        replay_lock = learner.replay_lock if learner is not None else contextlib.nullcontext()
+        agent_lock = learner.agent_lock if learner is not None else contextlib.nullcontext()
         started = [False]
         eval_due = False
         feature, state = start_episode()
@@ -355,7 +373,8 @@ class Trainer:
             observation, reward, terminated, truncated, info = env.step(action)
             feature, state = encode(observation, state)
             episode_end = terminated or truncated
-            replay.add(action, float(reward), terminated, feature, episode_end)
+            with replay_lock:
+                replay.add(action, float(reward), terminated, feature, episode_end)
             self.step += 1
 
             command = command_deltas[action] if discrete else action
@@ -366,19 +385,24 @@ class Trainer:
             episode_length += 1
 
             if self.step >= learning_starts and self.step % c.update_every == 0:
-                agent.update(replay.sample(c.batch_size, rng), self.step)
+                if learner is not None:
+                    learner.owe(self.step)
+                else:
+                    agent.update(replay.sample(c.batch_size, rng), self.step)
 
             if episode_end:
                 now = time.perf_counter()
                 self.episode += 1
                 self.last_return = episode_return
+                with agent_lock:
+                    losses = agent.pop_losses()
                 self.run.append_metrics(
                     {
                         "steps": self.step,
                         "episode": self.episode,
                         "episode_return": episode_return,
                         "episode_length": episode_length,
-                        **agent.pop_losses(),
+                        **losses,
                         "steps_per_s": episode_length / max(now - episode_start_time, 1e-9),
                         "safety_trips": int(info.get("episode_safety_trips", 0)),
                         "mean_abs_delta_action": delta_sum / max(episode_length - 1, 1),
