@@ -195,19 +195,16 @@ class PendulumScript:
 
     def action(self, t: int, value: float) -> float:
         step: Json = {"op": "action", "t": t, "value": value}
-        try:
-            step["set_point"] = self.mcu.on_action(value, t)
-            step["rejected"] = False
-        except ValueError:
-            step["set_point"] = self.mcu.filter.value
-            step["rejected"] = True
-        self.steps.append(step)
-        return float(step["set_point"])
+        return self._record_action(step, lambda: self.mcu.on_action(value, t))
 
     def discrete(self, t: int, index: int) -> float:
         step: Json = {"op": "discrete", "t": t, "index": index}
+        return self._record_action(step, lambda: self.mcu.on_discrete_action(index, t))
+
+    def _record_action(self, step: Json, apply: Callable[[], float]) -> float:
+        """Record the set point an action produced, or that the MCU rejected it."""
         try:
-            step["set_point"] = self.mcu.on_discrete_action(index, t)
+            step["set_point"] = apply()
             step["rejected"] = False
         except ValueError:
             step["set_point"] = self.mcu.filter.value
