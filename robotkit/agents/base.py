@@ -77,6 +77,15 @@ class Agent:
         if self.config.grad_clip:
             nn.utils.clip_grad_norm_(params, self.config.grad_clip, foreach=True)
 
+    def _gradient_step(
+        self, optimizer: torch.optim.Optimizer, loss: Tensor, params: Sequence[Tensor]
+    ) -> None:
+        """One optimiser step on ``loss``: fresh gradients, clipped (``grad_clip``), applied."""
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self._clip(params)
+        optimizer.step()
+
     def _log(self, index: int, loss: Tensor) -> None:
         self._loss_sums[index] += loss.detach()
         self._loss_counts[index] += 1

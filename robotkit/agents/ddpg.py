@@ -51,18 +51,12 @@ class DDPG(Agent):
             next_q = batch.rewards + (1.0 - batch.dones) * c.gamma * next_q
 
         qf_loss = F.mse_loss(self.qf(batch.features, batch.actions), next_q)
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self._clip(self.critic_params)
-        self.critic_optimizer.step()
+        self._gradient_step(self.critic_optimizer, qf_loss, self.critic_params)
 
         self.qf.requires_grad_(False)  # backpropagate through the critic, not into it
         actor_loss = -self.qf(batch.features, self.actor(batch.features)).mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        self._gradient_step(self.actor_optimizer, actor_loss, self.actor_params)
         self.qf.requires_grad_(True)
-        self._clip(self.actor_params)
-        self.actor_optimizer.step()
 
         polyak_update(self.online, self.targets, c.tau)
         self.updates += 1

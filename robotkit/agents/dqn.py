@@ -57,10 +57,7 @@ class DQN(Agent):
 
         q = self.q_network(batch.features).gather(1, batch.actions)
         loss = F.mse_loss(q, target)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self._clip(self.params)
-        self.optimizer.step()
+        self._gradient_step(self.optimizer, loss, self.params)
         self.updates += 1
         self._log(0, loss)
 

@@ -74,22 +74,16 @@ class SAC(Agent):
         qf1_loss = F.mse_loss(self.qf1(batch.features, batch.actions), next_q)
         qf2_loss = F.mse_loss(self.qf2(batch.features, batch.actions), next_q)
         qf_loss = qf1_loss + qf2_loss
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self._clip(self.critic_params)
-        self.critic_optimizer.step()
+        self._gradient_step(self.critic_optimizer, qf_loss, self.critic_params)
 
         self.qf1.requires_grad_(False)  # backpropagate through the critics, not into them
         self.qf2.requires_grad_(False)
         actions, log_prob = self.actor.sample(batch.features)
         q = torch.min(self.qf1(batch.features, actions), self.qf2(batch.features, actions))
         actor_loss = (alpha * log_prob - q).mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        self._gradient_step(self.actor_optimizer, actor_loss, list(self.actor.parameters()))
         self.qf1.requires_grad_(True)
         self.qf2.requires_grad_(True)
-        self._clip(list(self.actor.parameters()))
-        self.actor_optimizer.step()
 
         alpha_loss = (
             -self.temperature.log_alpha * (log_prob.detach() + self.target_entropy)

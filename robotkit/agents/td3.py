@@ -67,20 +67,14 @@ class TD3(Agent):
         qf1_loss = F.mse_loss(self.qf1(batch.features, batch.actions), next_q)
         qf2_loss = F.mse_loss(self.qf2(batch.features, batch.actions), next_q)
         qf_loss = qf1_loss + qf2_loss
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self._clip(self.critic_params)
-        self.critic_optimizer.step()
+        self._gradient_step(self.critic_optimizer, qf_loss, self.critic_params)
         self._log(0, qf_loss)
 
         self.updates += 1
         if self.updates % c.policy_delay == 0:
             self.qf1.requires_grad_(False)  # backpropagate through qf1, not into it
             actor_loss = -self.qf1(batch.features, self.actor(batch.features)).mean()
-            self.actor_optimizer.zero_grad(set_to_none=True)
-            actor_loss.backward()
+            self._gradient_step(self.actor_optimizer, actor_loss, self.actor_params)
             self.qf1.requires_grad_(True)
-            self._clip(self.actor_params)
-            self.actor_optimizer.step()
             polyak_update(self.online, self.targets, c.tau)
             self._log(1, actor_loss)
