@@ -58,15 +58,24 @@ class RunResult:
     test_episodes: int
     last_eval_mean: float
     run_dir: str
+    best_step: int
+    """Step of the best evaluation, whose policy the run kept (``checkpoints/best``)."""
+    best_distance_m: float
+    best_distance_std_m: float
+    best_mean_abs_delta_action: float
+    best_falls: int
 
 
-def test_policy(run_dir: Path, seed: int, episodes: int) -> dict[str, Any]:
-    """Run the run's latest policy without exploration on a fresh twin."""
+def test_policy(
+    run_dir: Path, seed: int, episodes: int, checkpoint: str = "latest"
+) -> dict[str, Any]:
+    """Run the run's ``checkpoint`` policy (latest or best) without exploration on a fresh
+    twin."""
     import torch
 
     from robotkit.train.rundir import RunDir
 
-    policy = RunDir.open(run_dir).load_policy()
+    policy = RunDir.open(run_dir).load_policy(checkpoint)
     env = gym.make("robotkit/Quadruped-v0")
     distances, returns, deltas, falls = [], [], [], 0
     for episode in range(episodes):
@@ -101,6 +110,7 @@ def test_policy(run_dir: Path, seed: int, episodes: int) -> dict[str, Any]:
 
 def run_one(algo: str, seed: int, args: argparse.Namespace) -> RunResult:
     from robotkit.train import TrainConfig, train
+    from robotkit.train.rundir import RunDir
 
     warmup = args.warmup_steps
     if warmup is None and args.steps < 100_000:
@@ -124,6 +134,8 @@ def run_one(algo: str, seed: int, args: argparse.Namespace) -> RunResult:
         steps, last_eval = result.steps, result.last_eval_mean
         minutes = (time.perf_counter() - started) / 60
     tested = test_policy(run_dir, seed, args.test_episodes)
+    best = test_policy(run_dir, seed, args.test_episodes, checkpoint="best")
+    best_record = RunDir.open(run_dir).best_eval()
     return RunResult(
         algo=algo,
         seed=seed,
@@ -131,6 +143,11 @@ def run_one(algo: str, seed: int, args: argparse.Namespace) -> RunResult:
         train_minutes=minutes,
         last_eval_mean=last_eval,
         run_dir=str(run_dir),
+        best_step=best_record[0] if best_record else 0,
+        best_distance_m=best["distance_m"],
+        best_distance_std_m=best["distance_std_m"],
+        best_mean_abs_delta_action=best["mean_abs_delta_action"],
+        best_falls=best["falls"],
         **tested,
     )
 
@@ -150,7 +167,10 @@ def _row(r: RunResult) -> str:
         f"{r.algo:7s} seed {r.seed}  {r.steps:7d} steps {r.train_minutes:6.1f} min  "
         f"distance {r.distance_m:+6.2f} ± {r.distance_std_m:4.2f} m  "
         f"|Δa| {r.mean_abs_delta_action:5.3f}  return {r.test_return:8.1f}  "
-        f"falls {r.falls}/{r.test_episodes}"
+        f"falls {r.falls}/{r.test_episodes}\n"
+        f"{'':7s} best eval at {r.best_step:7d}:   "
+        f"distance {r.best_distance_m:+6.2f} ± {r.best_distance_std_m:4.2f} m  "
+        f"|Δa| {r.best_mean_abs_delta_action:5.3f}  falls {r.best_falls}/{r.test_episodes}"
     )
 
 
@@ -188,26 +208,32 @@ def main() -> None:
     for algo in args.algos:
         mine = [r for r in results if r.algo == algo]
         distances = [r.distance_m for r in mine]
+        best_distances = [r.best_distance_m for r in mine]
         summary[algo] = {
             "distance_m": float(np.mean(distances)),
             "distance_std_over_seeds_m": float(np.std(distances)),
             "mean_abs_delta_action": float(np.mean([r.mean_abs_delta_action for r in mine])),
             "falls": float(sum(r.falls for r in mine)),
+            "best_distance_m": float(np.mean(best_distances)),
+            "best_distance_std_over_seeds_m": float(np.std(best_distances)),
+            "best_falls": float(sum(r.best_falls for r in mine)),
         }
         s = summary[algo]
         print(
-            f"{algo:7s} distance {s['distance_m']:+6.2f} ± {s['distance_std_over_seeds_m']:4.2f}"
-            f" m over {len(mine)} seeds  |Δa| {s['mean_abs_delta_action']:5.3f}"
-            f"  falls {int(s['falls'])}"
+            f"{algo:7s} final policy: distance {s['distance_m']:+6.2f} ± "
+            f"{s['distance_std_over_seeds_m']:4.2f} m over {len(mine)} seeds  "
+            f"|Δa| {s['mean_abs_delta_action']:5.3f}  falls {int(s['falls'])}\n"
+            f"{algo:7s} best policy:  distance {s['best_distance_m']:+6.2f} ± "
+            f"{s['best_distance_std_over_seeds_m']:4.2f} m  falls {int(s['best_falls'])}"
         )
     if "r-td3" in summary and "td3" in summary:
-        r, t = summary["r-td3"]["distance_m"], summary["td3"]["distance_m"]
-        walks, beats = r >= 1.0, r > t
-        verdict = "met" if walks and beats else "NOT met"
-        print(
-            f"target (R-TD3 >= 1 m per episode and beats TD3): {verdict} "
-            f"(R-TD3 {r:+.2f} m, TD3 {t:+.2f} m)"
-        )
+        for which, key in (("final", "distance_m"), ("best", "best_distance_m")):
+            r, t = summary["r-td3"][key], summary["td3"][key]
+            verdict = "met" if r >= 1.0 and r > t else "NOT met"
+            print(
+                f"target (R-TD3 >= 1 m per episode and beats TD3), {which} policies: "
+                f"{verdict} (R-TD3 {r:+.2f} m, TD3 {t:+.2f} m)"
+            )
     out = Path(args.out) / f"summary-{'-'.join(args.algos)}.json"
     payload = {
         "steps": args.steps,

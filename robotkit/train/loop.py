@@ -444,6 +444,11 @@ class Trainer:
         self.run.append_metrics(
             {"steps": self.step, "eval_mean": mean, "eval_std": std, "time_s": time_s}
         )
+        best = self.run.best_eval()
+        if best is None or mean > best[1]:
+            lock = self.learner.agent_lock if self.learner is not None else contextlib.nullcontext()
+            with lock:  # the learner thread must not change the weights mid-save
+                self.run.save_best_policy(self.step, self.policy, mean, std)
 
 
 def train(

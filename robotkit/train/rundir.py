@@ -9,10 +9,15 @@ Layout::
       checkpoints/
         latest               name of the newest complete checkpoint
         step_00010000/       policy.pt, agent.pt, state.json, replay/*.npy
+        best                 name of the folder holding the best-evaluated policy
+        best_step_00005000/  policy.pt, state.json (step, eval mean and std)
 
 A checkpoint is written into a temporary folder and renamed into place, then ``latest`` is
 replaced atomically, then older checkpoints go: a kill at any moment leaves ``latest``
 naming a complete checkpoint (or none), and metrics rows past it are dropped on resume.
+The best policy (the highest evaluation mean so far, policy weights only) is written the
+same way and survives checkpoint clean-up; ``load_policy("best")`` reads it. A kill can
+leave it from a step past ``latest``: it is still a policy that was evaluated.
 """
 
 from __future__ import annotations
@@ -144,16 +149,26 @@ class RunDir:
 
     # -- checkpoints -----------------------------------------------------------------------
 
-    def latest_checkpoint(self) -> Path | None:
-        pointer = self.checkpoints / "latest"
+    def _pointed(self, pointer_name: str) -> Path | None:
+        """The complete folder that the pointer file ``pointer_name`` names, if any."""
+        pointer = self.checkpoints / pointer_name
         if not pointer.is_file():
             return None
         folder = self.checkpoints / pointer.read_text().strip()
         return folder if (folder / "state.json").is_file() else None
 
+    def latest_checkpoint(self) -> Path | None:
+        return self._pointed("latest")
+
+    def best_policy_folder(self) -> Path | None:
+        """The folder of the best-evaluated policy so far, or None before the first eval."""
+        return self._pointed("best")
+
     def checkpoint_path(self, name: str = "latest") -> Path:
-        """The checkpoint folder called ``name`` (or the newest); ValueError if absent."""
-        folder = self.latest_checkpoint() if name == "latest" else self.checkpoints / name
+        """The checkpoint folder called ``name`` (``latest``, ``best`` or a folder name);
+        ValueError if absent."""
+        pointer = name in ("latest", "best")
+        folder = self._pointed(name) if pointer else self.checkpoints / name
         if folder is None or not (folder / "state.json").is_file():
             raise ValueError(f"{self.path} has no checkpoint {name!r} yet")
         return folder
@@ -180,10 +195,41 @@ class RunDir:
             shutil.rmtree(final)
         tmp.replace(final)
         atomic_write_text(self.checkpoints / "latest", name + "\n")
-        for old in self.checkpoints.iterdir():
-            if old.is_dir() and old.name != name:
-                shutil.rmtree(old, ignore_errors=True)
+        best = self.best_policy_folder()
+        self._remove_folders_except(name, "" if best is None else best.name)
         return final
+
+    def save_best_policy(self, step: int, policy: TorchPolicy, mean: float, std: float) -> Path:
+        """Write ``policy`` as the run's best (evaluated at ``step`` with ``mean`` ± ``std``),
+        atomically, then drop the previous best."""
+        name = f"best_step_{step:09d}"
+        final = self.checkpoints / name
+        tmp = self.checkpoints / f".tmp-{name}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        torch.save(policy.state_dict(), tmp / "policy.pt")
+        record = {"step": step, "eval_mean": mean, "eval_std": std}
+        (tmp / "state.json").write_text(json.dumps(record, indent=2) + "\n")
+        if final.exists():
+            shutil.rmtree(final)
+        tmp.replace(final)
+        atomic_write_text(self.checkpoints / "best", name + "\n")
+        latest = self.latest_checkpoint()
+        self._remove_folders_except(name, "" if latest is None else latest.name)
+        return final
+
+    def best_eval(self) -> tuple[int, float] | None:
+        """(step, eval mean) of the best policy saved so far, or None."""
+        folder = self.best_policy_folder()
+        if folder is None:
+            return None
+        record = json.loads((folder / "state.json").read_text())
+        return int(record["step"]), float(record["eval_mean"])
+
+    def _remove_folders_except(self, *keep: str) -> None:
+        for old in self.checkpoints.iterdir():
+            if old.is_dir() and old.name not in keep:
+                shutil.rmtree(old, ignore_errors=True)
 
     def load_checkpoint(self, folder: Path) -> tuple[dict[str, Any], dict[str, Any], dict]:
         """(policy state dict, agent state, trainer state) of the checkpoint in ``folder``."""
