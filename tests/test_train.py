@@ -248,3 +248,44 @@ def test_evaluation_is_deterministic_and_separately_seeded(trained: dict[str, Pa
         env.close()
     assert a[2] == b[2]
     assert np.isfinite(a[0])
+
+
+def test_the_best_evaluated_policy_is_kept_and_loads(trained: dict[str, Path]) -> None:
+    run = RunDir.open(trained["td3"])
+    evals = [
+        (r["steps"], r["eval_mean"]) for r in run.read_metrics() if r["eval_mean"] == r["eval_mean"]
+    ]
+    best_step, best_mean = max(evals, key=lambda pair: pair[1])
+    assert run.best_eval() == (int(best_step), pytest.approx(best_mean))
+    # it survived the later checkpoints' clean-up, beside the latest one
+    assert run.checkpoint_path("best").name == f"best_step_{int(best_step):09d}"
+    assert run.checkpoint_path("latest").name == "step_000000300"
+    # the kept weights are the evaluated ones: evaluating them again gives the same mean
+    policy = load_policy(trained["td3"], "best")
+    env = loop.make_env(run.config)
+    try:
+        mean, _, _ = loop.evaluate(policy, env, 1, run.config.seed + loop.EVAL_SEED_OFFSET)
+    finally:
+        env.close()
+    assert mean == pytest.approx(best_mean, rel=1e-6)
+    shown = CliRunner().invoke(
+        main, ["eval", str(trained["td3"]), "--checkpoint", "best", "--episodes", "1"]
+    )
+    assert shown.exit_code == 0, shown.output
+
+
+def test_a_better_evaluation_replaces_the_best_policy_and_keeps_latest(tmp_path: Path) -> None:
+    config = tiny("td3").resolved()
+    run = RunDir.create(tmp_path / "run", config)
+    policy = run.build_policy()
+    run.save_checkpoint(10, policy, {}, {"step": 10}, lambda folder: folder.mkdir())
+    run.save_best_policy(10, policy, -5.0, 1.0)
+    run.save_best_policy(20, policy, -3.0, 1.0)
+    names = sorted(p.name for p in run.checkpoints.iterdir() if p.is_dir())
+    assert names == ["best_step_000000020", "step_000000010"]
+    run.save_checkpoint(30, policy, {}, {"step": 30}, lambda folder: folder.mkdir())
+    names = sorted(p.name for p in run.checkpoints.iterdir() if p.is_dir())
+    assert names == ["best_step_000000020", "step_000000030"]
+    assert run.best_eval() == (20, -3.0)
+    with pytest.raises(ValueError, match="no checkpoint 'best'"):
+        RunDir.create(tmp_path / "fresh", config).checkpoint_path("best")

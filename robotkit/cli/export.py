@@ -29,7 +29,7 @@ def _kib(size: int) -> str:
     "--checkpoint",
     default="latest",
     show_default=True,
-    help="'latest' or a checkpoint folder name of the run (step_000010000).",
+    help="'latest', 'best' (the best-evaluated policy) or a checkpoint folder (step_000010000).",
 )
 @click.option(
     "--quantize",

@@ -336,7 +336,10 @@ def encoder_memory(
 @click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option(
-    "--checkpoint", default="latest", show_default=True, help="'latest' or a step_... folder."
+    "--checkpoint",
+    default="latest",
+    show_default=True,
+    help="'latest', 'best' or a step_... folder.",
 )
 @click.option("--seed", type=int, default=None, help="Seed of the first reset [the run's + 100].")
 @click.option("--device", default=None, help="twin, mqtt://..., serial://... [the run's device].")
