@@ -44,12 +44,17 @@ def random_return(discrete: bool, seed: int, episodes: int = 5) -> float:
     return float(np.mean(returns))
 
 
+RUNS = [(algo, "float32") for algo in BUDGETS] + [("td3", "bfloat16"), ("r-td3", "bfloat16")]
+"""(algo, matmul precision): the bfloat16 products must learn as well as float32 ones."""
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", list(BUDGETS))
-def test_learns_to_beat_a_random_policy(algo: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("algo", "precision"), RUNS)
+def test_learns_to_beat_a_random_policy(algo: str, precision: str, tmp_path: Path) -> None:
     steps, warmup = BUDGETS[algo]
     config = TrainConfig(
         algo=algo,
+        matmul_precision=precision,
         steps=steps,
         warmup_steps=warmup,
         eval_interval=steps // 2,
@@ -60,5 +65,5 @@ def test_learns_to_beat_a_random_policy(algo: str, tmp_path: Path) -> None:
     )
     result = train(config, tmp_path / algo)
     baseline = random_return(discrete=algo.endswith("dqn"), seed=0)
-    print(f"{algo}: eval {result.last_eval_mean:.0f} vs random {baseline:.0f}")
+    print(f"{algo} {precision}: eval {result.last_eval_mean:.0f} vs random {baseline:.0f}")
     assert result.last_eval_mean > baseline + MARGIN

@@ -289,3 +289,13 @@ def test_a_better_evaluation_replaces_the_best_policy_and_keeps_latest(tmp_path:
     assert run.best_eval() == (20, -3.0)
     with pytest.raises(ValueError, match="no checkpoint 'best'"):
         RunDir.create(tmp_path / "fresh", config).checkpoint_path("best")
+
+
+def test_bfloat16_products_train_and_are_recorded(tmp_path: Path) -> None:
+    result = loop.train(tiny("r-td3", matmul_precision="bfloat16"), tmp_path / "bf16")
+    assert result.steps == 300 and math.isfinite(result.last_eval_mean)
+    assert RunDir.open(tmp_path / "bf16").config.matmul_precision == "bfloat16"
+    with pytest.raises(ValueError, match="matmul-precision must be one of"):
+        tiny("td3", matmul_precision="float16").resolved()
+    with pytest.raises(ValueError, match="implemented for the TD3 family"):
+        tiny("sac", matmul_precision="bfloat16").resolved()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -12,6 +12,8 @@ from torch import Tensor, nn
 from robotkit.agents.policy import TorchPolicy
 from robotkit.train.config import TrainConfig
 from robotkit.train.replay import Batch
+
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
 def polyak_update(params: Sequence[Tensor], target_params: Sequence[Tensor], tau: float) -> None:
@@ -35,7 +37,7 @@ def adam(params: Iterable[Tensor], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
-def frozen_copy(module: nn.Module) -> nn.Module:
+def frozen_copy(module: ModuleT) -> ModuleT:
     """A deep copy with gradients off (a target network)."""
     import copy
 
@@ -83,6 +85,10 @@ class Agent:
         """One optimiser step on ``loss``: fresh gradients, clipped (``grad_clip``), applied."""
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        self._apply_gradients(optimizer, params)
+
+    def _apply_gradients(self, optimizer: torch.optim.Optimizer, params: Sequence[Tensor]) -> None:
+        """Clip the gradients in ``params``' ``.grad`` (``grad_clip``) and take the step."""
         self._clip(params)
         optimizer.step()
 

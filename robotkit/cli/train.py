@@ -69,6 +69,7 @@ _SHAPING = {
     "encoder_seed": "encoder_seed",
     "stack_k": "stack_k",
     "threads": "torch_threads",
+    "matmul_precision": "matmul_precision",
     "learner": "learner",
     "seed_replay": "seed_replay",
 }
@@ -132,6 +133,12 @@ _SHAPING = {
 @click.option("--encoder-seed", type=int, default=None, help="[--seed]")
 @click.option("--stack-k", type=click.IntRange(min=1), default=None, help="stack-td3 history [4].")
 @click.option("--threads", type=click.IntRange(min=1), default=None, help="torch threads [1].")
+@click.option(
+    "--matmul-precision",
+    type=click.Choice(["float32", "bfloat16"]),
+    default=None,
+    help="TD3 family: hidden layers' products in bfloat16 (fast on AMX/AVX512-BF16) [float32].",
+)
 @click.option(
     "--seed-replay",
     type=click.Path(file_okay=False, exists=True),

@@ -31,6 +31,8 @@ OBSERVATION_NORMS = ("bounds", "none")
 
 LEARNERS = ("auto", "inline", "thread")
 
+MATMUL_PRECISIONS = ("float32", "bfloat16")
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -111,6 +113,10 @@ class TrainConfig:
     """``torch.set_num_threads``: one is fastest for these small networks."""
     tune_allocator: bool = True
     """Raise glibc's malloc trim/mmap thresholds for the process (``robotkit.train.speed``)."""
+    matmul_precision: str = "float32"
+    """TD3 family: ``bfloat16`` runs the hidden-to-hidden matrix products of actor and critics
+    in bfloat16 with float32 accumulation (several times faster on CPUs with AVX512-BF16 or
+    AMX; ``robotkit.agents.mlp_grad``); everything else stays float32."""
     seed_replay: str | None = None
     """A run directory whose replay seeds this run's (its encoder is adopted too)."""
     learner: str = "auto"
@@ -170,6 +176,16 @@ class TrainConfig:
             raise ValueError(
                 f"observation-norm must be one of {', '.join(OBSERVATION_NORMS)}, "
                 f"got {self.observation_norm!r}"
+            )
+        if self.matmul_precision not in MATMUL_PRECISIONS:
+            raise ValueError(
+                f"matmul-precision must be one of {', '.join(MATMUL_PRECISIONS)}, "
+                f"got {self.matmul_precision!r}"
+            )
+        if self.matmul_precision != "float32" and get_algo(self.algo).family != "td3":
+            raise ValueError(
+                f"matmul-precision {self.matmul_precision} is implemented for the TD3 family "
+                f"(td3, r-td3, ra-td3, stack-td3), not {self.algo}"
             )
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")

@@ -1,0 +1,225 @@
+"""Hand-written forward and backward passes of TD3's ReLU MLPs, and its twin critic.
+
+Autograd records every operation, allocates every gradient afresh and runs one backward
+node per operation. For 256-wide networks on a CPU that bookkeeping costs about as much as
+the arithmetic (``bench/throughput.py``). TD3's networks are fixed in shape: ReLU MLPs with a
+tanh output (the actor) or a linear one (the critics), trained on a squared TD error or on
+the mean of Q. Their gradients are then a few matrix products per layer, which this module
+writes out, straight into each parameter's ``.grad`` buffer. Both critics live in one
+:class:`TwinQCritic` with stacked weights, so each of their layers is one batched matmul.
+
+``low_precision=True`` runs the hidden-to-hidden layers' matrix products (about 90% of the
+arithmetic of 256-256 networks) in bfloat16 with float32 accumulation, which CPUs with
+AVX512-BF16 or AMX do several times faster than float32. Weights, biases, the first and last
+layers, every sum and the optimiser stay float32; only those products' inputs are rounded
+(to 8 significant bits), as in mixed-precision training on GPUs.
+
+Every function here runs under ``torch.no_grad()`` and expects activations it returned
+itself. ``tests/test_mlp_grad.py`` checks every gradient against autograd.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor, nn
+
+LOW = torch.bfloat16
+"""The dtype of the low-precision products."""
+
+
+class TwinQCritic(nn.Module):
+    """``copies`` independent Q(feature, action) ReLU MLPs with stacked parameters.
+
+    Layer ``i`` holds ``weights[i]`` [copies, fan_in, fan_out] and ``biases[i]``
+    [copies, 1, fan_out], initialised as ``nn.Linear`` does (uniform in ±1/√fan_in), each
+    copy from its own draws. ``forward`` is the autograd reference; training uses
+    :func:`twin_forward` and :func:`twin_backward`.
+    """
+
+    def __init__(
+        self, feature_dim: int, action_dim: int, hidden: Sequence[int], copies: int = 2
+    ) -> None:
+        super().__init__()
+        widths = [feature_dim + action_dim, *hidden, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in itertools.pairwise(widths):
+            bound = 1.0 / math.sqrt(fan_in)
+            weight = torch.empty(copies, fan_in, fan_out).uniform_(-bound, bound)
+            bias = torch.empty(copies, 1, fan_out).uniform_(-bound, bound)
+            self.weights.append(nn.Parameter(weight))
+            self.biases.append(nn.Parameter(bias))
+
+    @property
+    def copies(self) -> int:
+        return int(self.weights[0].shape[0])
+
+    def forward(self, feature: Tensor, action: Tensor) -> Tensor:
+        """Q of every copy, [copies, B, 1] (with autograd)."""
+        x = torch.cat((feature, action), dim=1).expand(self.copies, -1, -1)
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(bias, x, weight)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
+
+@dataclass
+class Trace:
+    """What a forward pass keeps for its backward pass."""
+
+    inputs: list[Tensor] = field(default_factory=list)
+    """The input of every layer (float32), then the output."""
+    low_inputs: dict[int, Tensor] = field(default_factory=dict)
+    """Layer index → its input in bfloat16, for the low-precision layers."""
+    low_weights: dict[int, Tensor] = field(default_factory=dict)
+    """Layer index → its weight in bfloat16 (as the product uses it)."""
+
+    @property
+    def output(self) -> Tensor:
+        return self.inputs[-1]
+
+
+def _is_low(layer: int, layers: int, low_precision: bool) -> bool:
+    """Hidden-to-hidden layers (neither first nor last) run low when asked."""
+    return low_precision and 0 < layer < layers - 1
+
+
+def twin_forward(critic: TwinQCritic, inputs: Tensor, low_precision: bool = False) -> Trace:
+    """The trace of both copies on ``inputs`` [B, in]: hidden activations [copies, B, width]
+    after ReLU, output ``q`` [copies, B, 1]."""
+    trace = Trace([inputs])
+    x = inputs.expand(critic.copies, -1, -1)
+    layers = len(critic.weights)
+    for i, (weight, bias) in enumerate(zip(critic.weights, critic.biases, strict=True)):
+        if _is_low(i, layers, low_precision):
+            trace.low_inputs[i] = x_low = x.to(LOW)
+            trace.low_weights[i] = weight_low = weight.to(LOW)
+            x = torch.bmm(x_low, weight_low).float().add_(bias)
+        else:
+            x = torch.baddbmm(bias, x, weight)
+        if i < layers - 1:
+            x.relu_()
+        trace.inputs.append(x)
+    return trace
+
+
+def twin_backward(critic: TwinQCritic, trace: Trace, grad_q: Tensor) -> None:
+    """Write d loss/d parameter of every copy into ``.grad``, given d loss/d q [copies, B, 1]
+    and the trace of :func:`twin_forward`."""
+    grad = grad_q
+    for i in reversed(range(len(critic.weights))):
+        weight, bias = critic.weights[i], critic.biases[i]
+        assert weight.grad is not None and bias.grad is not None
+        layer_input = trace.inputs[i]
+        torch.sum(grad, dim=1, keepdim=True, out=bias.grad)
+        if i in trace.low_weights:
+            grad_low = grad.to(LOW)
+            weight.grad.copy_(torch.bmm(trace.low_inputs[i].transpose(1, 2), grad_low))
+            grad = torch.bmm(grad_low, trace.low_weights[i].transpose(1, 2)).float()
+        else:
+            if i == 0:
+                inputs_t = layer_input.t().expand(critic.copies, -1, -1)
+                torch.bmm(inputs_t, grad, out=weight.grad)
+            else:
+                torch.bmm(layer_input.transpose(1, 2), grad, out=weight.grad)
+            if i:
+                grad = torch.bmm(grad, weight.transpose(1, 2))
+        if i:
+            grad = torch.ops.aten.threshold_backward(grad, layer_input, 0.0)
+
+
+def q_input_gradient(
+    critic: TwinQCritic,
+    inputs: Tensor,
+    grad_q: float,
+    copy: int = 0,
+    low_precision: bool = False,
+) -> tuple[Tensor, Tensor]:
+    """(Q of copy ``copy`` [B, 1], d loss/d inputs [B, in]) where d loss/d Q = ``grad_q``
+    for every row: the critic's part of the actor's gradient. No parameter gradients."""
+    layers = len(critic.weights)
+    weights = [weight[copy] for weight in critic.weights]
+    low_weights = {
+        i: weights[i].to(LOW) for i in range(layers) if _is_low(i, layers, low_precision)
+    }
+    activations = [inputs]
+    x = inputs
+    for i, (weight, bias) in enumerate(zip(weights, critic.biases, strict=True)):
+        if i in low_weights:
+            x = torch.mm(x.to(LOW), low_weights[i]).float().add_(bias[copy])
+        else:
+            x = torch.addmm(bias[copy], x, weight)
+        if i < layers - 1:
+            x.relu_()
+        activations.append(x)
+    q = activations[-1]
+    grad = torch.full_like(q, grad_q)
+    for i in reversed(range(layers)):
+        if i in low_weights:
+            grad = torch.mm(grad.to(LOW), low_weights[i].t()).float()
+        else:
+            grad = torch.mm(grad, weights[i].t())
+        if i:
+            grad = torch.ops.aten.threshold_backward(grad, activations[i], 0.0)
+    return q, grad
+
+
+def linear_layers(module: nn.Module) -> list[nn.Linear]:
+    """The ``nn.Linear`` layers of ``module`` in order (an actor's MLP)."""
+    return [layer for layer in module.modules() if isinstance(layer, nn.Linear)]
+
+
+def actor_forward(
+    layers: Sequence[nn.Linear], inputs: Tensor, low_precision: bool = False
+) -> Trace:
+    """The trace of a ReLU MLP with a tanh output (the actor) on ``inputs`` [B, in]."""
+    trace = Trace([inputs])
+    x = inputs
+    for i, layer in enumerate(layers):
+        if _is_low(i, len(layers), low_precision):
+            trace.low_inputs[i] = x_low = x.to(LOW)
+            trace.low_weights[i] = weight_low = layer.weight.to(LOW)
+            x = torch.mm(x_low, weight_low.t()).float().add_(layer.bias)
+        else:
+            x = torch.addmm(layer.bias, x, layer.weight.t())
+        if i < len(layers) - 1:
+            x.relu_()
+        else:
+            x.tanh_()
+        trace.inputs.append(x)
+    return trace
+
+
+def actor_backward(layers: Sequence[nn.Linear], trace: Trace, grad_output: Tensor) -> None:
+    """Write d loss/d parameter into ``.grad`` given d loss/d action [B, action_dim]."""
+    action = trace.output
+    grad = grad_output * (1.0 - action * action)  # through tanh
+    for i in reversed(range(len(layers))):
+        layer = layers[i]
+        assert layer.weight.grad is not None and layer.bias.grad is not None
+        layer_input = trace.inputs[i]
+        torch.sum(grad, dim=0, out=layer.bias.grad)
+        if i in trace.low_weights:
+            grad_low = grad.to(LOW)
+            layer.weight.grad.copy_(torch.mm(grad_low.t(), trace.low_inputs[i]))
+            grad = torch.mm(grad_low, trace.low_weights[i]).float()
+        else:
+            torch.mm(grad.t(), layer_input, out=layer.weight.grad)
+            if i:
+                grad = torch.mm(grad, layer.weight)
+        if i:
+            grad = torch.ops.aten.threshold_backward(grad, layer_input, 0.0)
+
+
+def allocate_gradients(parameters: Sequence[Tensor]) -> None:
+    """Give every parameter a zero ``.grad`` buffer once; the backward passes overwrite it."""
+    for parameter in parameters:
+        if parameter.grad is None:
+            parameter.grad = torch.zeros_like(parameter)

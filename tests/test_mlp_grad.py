@@ -1,0 +1,148 @@
+"""The hand-written TD3 gradients equal autograd's on the same networks and batch."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import torch.nn.functional as F  # noqa: E402, N812
+
+from robotkit.agents.mlp_grad import (  # noqa: E402
+    TwinQCritic,
+    actor_backward,
+    actor_forward,
+    allocate_gradients,
+    linear_layers,
+    q_input_gradient,
+    twin_backward,
+    twin_forward,
+)
+from robotkit.agents.networks import DeterministicActor  # noqa: E402
+
+FEATURES, ACTIONS, BATCH = 11, 3, 64
+
+
+def _inputs(seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    generator = torch.Generator().manual_seed(seed)
+    features = torch.randn(BATCH, FEATURES, generator=generator)
+    actions = torch.rand(BATCH, ACTIONS, generator=generator) * 2 - 1
+    target = torch.randn(BATCH, 1, generator=generator) * 5
+    return features, actions, target
+
+
+@pytest.mark.parametrize("hidden", [(32, 32), (16, 24, 8)])
+def test_twin_critic_gradients_equal_autograd(hidden: tuple[int, ...]) -> None:
+    torch.manual_seed(0)
+    critic = TwinQCritic(FEATURES, ACTIONS, hidden)
+    reference = copy.deepcopy(critic)
+    features, actions, target = _inputs(1)
+
+    q = reference(features, actions)
+    loss = F.mse_loss(q[0], target) + F.mse_loss(q[1], target)
+    loss.backward()
+
+    allocate_gradients(list(critic.parameters()))
+    with torch.no_grad():
+        trace = twin_forward(critic, torch.cat((features, actions), dim=1))
+        torch.testing.assert_close(trace.output, q.detach())
+        error = trace.output - target
+        twin_backward(critic, trace, error * (2.0 / BATCH))
+    for mine, theirs in zip(critic.parameters(), reference.parameters(), strict=True):
+        assert mine.grad is not None and theirs.grad is not None
+        torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-5, atol=1e-6)
+    # the two copies are distinct networks (their own draws), so their gradients differ
+    assert not torch.allclose(critic.weights[1].grad[0], critic.weights[1].grad[1])
+
+
+def test_actor_gradient_through_the_first_critic_equals_autograd() -> None:
+    torch.manual_seed(0)
+    actor = DeterministicActor(FEATURES, ACTIONS, (32, 32))
+    critic = TwinQCritic(FEATURES, ACTIONS, (32, 32))
+    reference_actor = copy.deepcopy(actor)
+    features, _, _ = _inputs(2)
+
+    loss = -critic(features, reference_actor(features))[0].mean()
+    loss.backward()  # into the critic too; only the actor's gradients are compared
+
+    layers = linear_layers(actor)
+    allocate_gradients(list(actor.parameters()))
+    with torch.no_grad():
+        trace = actor_forward(layers, features)
+        torch.testing.assert_close(trace.output, reference_actor(features))
+        inputs = torch.cat((features, trace.output), dim=1)
+        q, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH)
+        torch.testing.assert_close(-q.mean(), loss.detach())
+        actor_backward(layers, trace, grad_inputs[:, FEATURES:])
+    for mine, theirs in zip(actor.parameters(), reference_actor.parameters(), strict=True):
+        assert mine.grad is not None and theirs.grad is not None
+        torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-5, atol=1e-6)
+
+
+def _gradients(low_precision: bool) -> list[torch.Tensor]:
+    """Critic and actor gradients of one TD3-shaped step on 256-wide nets."""
+    torch.manual_seed(0)
+    critic = TwinQCritic(FEATURES, ACTIONS, (256, 256))
+    actor = DeterministicActor(FEATURES, ACTIONS, (256, 256))
+    layers = linear_layers(actor)
+    allocate_gradients([*critic.parameters(), *actor.parameters()])
+    features, actions, target = _inputs(4)
+    with torch.no_grad():
+        trace = twin_forward(critic, torch.cat((features, actions), dim=1), low_precision)
+        twin_backward(critic, trace, (trace.output - target) * (2.0 / BATCH))
+        acted = actor_forward(layers, features, low_precision)
+        inputs = torch.cat((features, acted.output), dim=1)
+        _, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH, 0, low_precision)
+        actor_backward(layers, acted, grad_inputs[:, FEATURES:])
+    return [p.grad.clone() for p in [*critic.parameters(), *actor.parameters()]]
+
+
+def test_bfloat16_products_give_gradients_close_to_float32() -> None:
+    exact, low = _gradients(False), _gradients(True)
+    for fine, coarse in zip(exact, low, strict=True):
+        # the products' inputs carry 8 significant bits: a few % on a whole gradient, far
+        # below the difference between two minibatches' gradients
+        error = torch.linalg.vector_norm(fine - coarse) / torch.linalg.vector_norm(fine)
+        assert error.item() < 0.06
+    assert any(not torch.equal(f, c) for f, c in zip(exact, low, strict=True))
+
+
+def test_a_td3_update_moves_only_what_it_should() -> None:
+    """Critic every update, actor and targets every second one (policy delay 2)."""
+    from robotkit.agents.policy import build_policy
+    from robotkit.train.config import TrainConfig
+    from robotkit.train.loop import make_agent
+    from robotkit.train.replay import Batch
+
+    config = TrainConfig(algo="td3", hidden=(32, 32)).resolved()
+    policy = build_policy(config)
+    agent = make_agent(config, policy, np.random.default_rng(0))
+    features, actions, target = _inputs(3)
+    features = features[:, :6]
+    actions = actions[:, :1]
+    batch = Batch(features, actions, target, features.flip(0), torch.zeros(BATCH, 1))
+
+    def snapshot(module: torch.nn.Module) -> list[torch.Tensor]:
+        return [p.detach().clone() for p in module.parameters()]
+
+    actor0, critic0, target0 = (
+        snapshot(agent.actor),
+        snapshot(agent.critic),
+        snapshot(agent.target_critic),
+    )
+    agent.update(batch, 0)
+    assert all(torch.equal(a, b) for a, b in zip(actor0, snapshot(agent.actor), strict=True))
+    assert not any(torch.equal(a, b) for a, b in zip(critic0, snapshot(agent.critic), strict=True))
+    assert all(
+        torch.equal(a, b) for a, b in zip(target0, snapshot(agent.target_critic), strict=True)
+    )
+    agent.update(batch, 1)
+    assert not any(torch.equal(a, b) for a, b in zip(actor0, snapshot(agent.actor), strict=True))
+    assert not any(
+        torch.equal(a, b) for a, b in zip(target0, snapshot(agent.target_critic), strict=True)
+    )
+    losses = agent.pop_losses()
+    assert np.isfinite(losses["critic_loss"]) and np.isfinite(losses["actor_loss"])
