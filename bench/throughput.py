@@ -2,8 +2,10 @@
 
 robotkit ``td3`` and ``r-td3`` beside Stable-Baselines3 TD3 with the same networks
 (256-256), batch 256, the same env (``robotkit/Pendulum-v0`` on its twin), the same torch
-thread count, in one run; printed as ratios. Also: the GRU step's share of one env step, and
-the p50/p99 of one update against the pendulum's 60 ms control period.
+thread count, in one run; printed as ratios. robotkit runs twice: with float32 products (the
+default) and with ``--matmul-precision bfloat16`` (hidden layers' products in bfloat16,
+which CPUs with AMX or AVX512-BF16 do several times faster). Also: the GRU step's share of
+one env step, and the p50/p99 of one update against the pendulum's 60 ms control period.
 
     python bench/throughput.py                  # a few thousand steps each (~1-2 min)
     python bench/throughput.py --steps 20000    # longer, steadier figures
@@ -48,7 +50,9 @@ def rates_of(marks: Marks) -> tuple[float, float]:
     return (s1 - s0) / (w1 - w0), (s1 - s0) / (c1 - c0)
 
 
-def robotkit_rate(algo: str, steps: int, threads: int) -> tuple[float, float]:
+def robotkit_rate(
+    algo: str, steps: int, threads: int, precision: str = "float32"
+) -> tuple[float, float]:
     """Env steps/s of robotkit ``algo`` after warm-up (setup and checkpoints excluded)."""
     marks: Marks = []
 
@@ -63,6 +67,7 @@ def robotkit_rate(algo: str, steps: int, threads: int) -> tuple[float, float]:
         checkpoint_interval=10**9,
         buffer_size=WARMUP + steps + 100,
         torch_threads=threads,
+        matmul_precision=precision,
     )
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
@@ -120,13 +125,15 @@ def sb3_rate(steps: int, threads: int, tuned: bool = False) -> tuple[float, floa
     return rates_of(callback.marks)
 
 
-def update_and_gru_timing(algo: str, updates: int, threads: int) -> tuple[np.ndarray, float]:
+def update_and_gru_timing(
+    algo: str, updates: int, threads: int, precision: str = "float32"
+) -> tuple[np.ndarray, float]:
     """Times (ms) of ``updates`` single updates on a filled replay, and one GRU step (ms)."""
     from robotkit.agents.policy import build_policy
     from robotkit.train.loop import make_agent
 
     torch.set_num_threads(threads)
-    config = TrainConfig(algo=algo).resolved()
+    config = TrainConfig(algo=algo, matmul_precision=precision).resolved()
     policy = build_policy(config)
     rng = np.random.default_rng(0)
     agent = make_agent(config, policy, rng)
@@ -182,7 +189,8 @@ def run_contender(name: str, steps: int, threads: int) -> None:
     elif name == "sb3-tuned":
         rate = sb3_rate(steps, threads, tuned=True)
     else:
-        rate = robotkit_rate(name, steps, threads)
+        algo, _, precision = name.partition("@")
+        rate = robotkit_rate(algo, steps, threads, precision or "float32")
     print("RATE none" if rate is None else f"RATE {rate[0]} {rate[1]}")
 
 
@@ -199,7 +207,12 @@ def main() -> None:
         return
 
     print(f"torch {torch.__version__}, {args.threads} thread(s), {args.steps} timed steps each")
-    names = {"td3": "robotkit td3", "r-td3": "robotkit r-td3"}
+    names = {
+        "td3": "robotkit td3",
+        "r-td3": "robotkit r-td3",
+        "td3@bfloat16": "robotkit td3 bf16",
+        "r-td3@bfloat16": "robotkit r-td3 bf16",
+    }
     if not args.no_sb3:
         names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned malloc"}
     print("env steps/s with one update per step; 'per CPU s' divides by the process's CPU")
@@ -214,25 +227,25 @@ def main() -> None:
     def ratio(a: str, b: str) -> str:
         return f"{rates[a][0] / rates[b][0]:5.2f}x wall, {rates[a][1] / rates[b][1]:5.2f}x CPU"
 
-    if "SB3 TD3" in rates:
-        print(f"robotkit td3 / SB3 td3:    {ratio('robotkit td3', 'SB3 TD3')}   (target >= 3x)")
-    if "SB3 TD3, tuned malloc" in rates:
-        print(f"robotkit td3 / SB3 tuned:  {ratio('robotkit td3', 'SB3 TD3, tuned malloc')}")
-    print(
-        f"robotkit r-td3 / td3:      {ratio('robotkit r-td3', 'robotkit td3')}   (target >= 0.8x)"
-    )
+    for suffix in ("", " bf16"):
+        td3, r_td3 = f"robotkit td3{suffix}", f"robotkit r-td3{suffix}"
+        if "SB3 TD3" in rates:
+            print(f"{td3 + ' / SB3 TD3:':31s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
+        if "SB3 TD3, tuned malloc" in rates:
+            print(f"{td3 + ' / SB3 tuned:':31s}{ratio(td3, 'SB3 TD3, tuned malloc')}")
+        print(f"{r_td3 + ' / td3:':31s}{ratio(r_td3, td3)}   (target >= 0.8x)")
 
     from robotkit.train.speed import tune_allocator
 
     tune_allocator()
     period_ms = get_robot("pendulum").control_period_s * 1e3
-    for algo in ("td3", "r-td3"):
-        times, encode_ms = update_and_gru_timing(algo, args.updates, args.threads)
+    for algo, precision in (("td3", "float32"), ("r-td3", "float32"), ("td3", "bfloat16")):
+        times, encode_ms = update_and_gru_timing(algo, args.updates, args.threads, precision)
         line = (
-            f"{algo:6s} update: p50 {np.percentile(times, 50):6.2f} ms, "
+            f"{algo:6s} {precision:8s} update: p50 {np.percentile(times, 50):6.2f} ms, "
             f"p99 {np.percentile(times, 99):6.2f} ms (control period {period_ms:.0f} ms)"
         )
-        if algo == "r-td3":
+        if algo == "r-td3" and precision == "float32":
             step_ms = 1e3 / rates["robotkit r-td3"][1]
             line += (
                 f"; GRU step {encode_ms * 1e3:.0f} us = {100 * encode_ms / step_ms:.1f}% "

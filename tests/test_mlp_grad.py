@@ -26,9 +26,9 @@ from robotkit.agents.networks import DeterministicActor  # noqa: E402
 FEATURES, ACTIONS, BATCH = 11, 3, 64
 
 
-def _inputs(seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _inputs(seed: int, features_dim: int = FEATURES) -> tuple[torch.Tensor, ...]:
     generator = torch.Generator().manual_seed(seed)
-    features = torch.randn(BATCH, FEATURES, generator=generator)
+    features = torch.randn(BATCH, features_dim, generator=generator)
     actions = torch.rand(BATCH, ACTIONS, generator=generator) * 2 - 1
     target = torch.randn(BATCH, 1, generator=generator) * 5
     return features, actions, target
@@ -82,31 +82,35 @@ def test_actor_gradient_through_the_first_critic_equals_autograd() -> None:
         torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-5, atol=1e-6)
 
 
-def _gradients(low_precision: bool) -> list[torch.Tensor]:
+def _gradients(low_precision: bool, features_dim: int, seed: int = 4) -> list[torch.Tensor]:
     """Critic and actor gradients of one TD3-shaped step on 256-wide nets."""
     torch.manual_seed(0)
-    critic = TwinQCritic(FEATURES, ACTIONS, (256, 256))
-    actor = DeterministicActor(FEATURES, ACTIONS, (256, 256))
+    critic = TwinQCritic(features_dim, ACTIONS, (256, 256))
+    actor = DeterministicActor(features_dim, ACTIONS, (256, 256))
     layers = linear_layers(actor)
     allocate_gradients([*critic.parameters(), *actor.parameters()])
-    features, actions, target = _inputs(4)
+    features, actions, target = _inputs(seed, features_dim)
     with torch.no_grad():
         trace = twin_forward(critic, torch.cat((features, actions), dim=1), low_precision)
         twin_backward(critic, trace, (trace.output - target) * (2.0 / BATCH))
         acted = actor_forward(layers, features, low_precision)
         inputs = torch.cat((features, acted.output), dim=1)
         _, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH, 0, low_precision)
-        actor_backward(layers, acted, grad_inputs[:, FEATURES:])
+        actor_backward(layers, acted, grad_inputs[:, features_dim:])
     return [p.grad.clone() for p in [*critic.parameters(), *actor.parameters()]]
 
 
-def test_bfloat16_products_give_gradients_close_to_float32() -> None:
-    exact, low = _gradients(False), _gradients(True)
-    for fine, coarse in zip(exact, low, strict=True):
-        # the products' inputs carry 8 significant bits: a few % on a whole gradient, far
-        # below the difference between two minibatches' gradients
-        error = torch.linalg.vector_norm(fine - coarse) / torch.linalg.vector_norm(fine)
-        assert error.item() < 0.06
+@pytest.mark.parametrize("features_dim", [FEATURES, 141])  # 141: a quadruped R-TD3 feature
+def test_bfloat16_products_give_gradients_close_to_float32(features_dim: int) -> None:
+    exact, low = _gradients(False, features_dim), _gradients(True, features_dim)
+    other_batch = _gradients(False, features_dim, seed=5)
+    for fine, coarse, other in zip(exact, low, other_batch, strict=True):
+        # The products' inputs carry 8 significant bits, and a few ReLUs near zero flip:
+        # a few % on a whole gradient, small beside what another minibatch changes.
+        rounding = torch.linalg.vector_norm(fine - coarse)
+        sampling = torch.linalg.vector_norm(fine - other)
+        assert rounding.item() < 0.35 * sampling.item()
+        assert (rounding / torch.linalg.vector_norm(fine)).item() < 0.15
     assert any(not torch.equal(f, c) for f, c in zip(exact, low, strict=True))
 
 

@@ -8,11 +8,13 @@ the mean of Q. Their gradients are then a few matrix products per layer, which t
 writes out, straight into each parameter's ``.grad`` buffer. Both critics live in one
 :class:`TwinQCritic` with stacked weights, so each of their layers is one batched matmul.
 
-``low_precision=True`` runs the hidden-to-hidden layers' matrix products (about 90% of the
-arithmetic of 256-256 networks) in bfloat16 with float32 accumulation, which CPUs with
-AVX512-BF16 or AMX do several times faster than float32. Weights, biases, the first and last
-layers, every sum and the optimiser stay float32; only those products' inputs are rounded
-(to 8 significant bits), as in mixed-precision training on GPUs.
+``low_precision=True`` runs the matrix products of every layer at least
+:data:`LOW_MIN_WIDTH` wide on both sides (the hidden-to-hidden layers, about 90% of the
+arithmetic of 256-256 networks, and a first layer fed a wide GRU encoding) in bfloat16 with
+float32 accumulation, which CPUs with AVX512-BF16 or AMX do several times faster than
+float32. Weights, biases, narrow layers (a few observations in, a Q value or the actions out),
+every sum and the optimiser stay float32; only those products' inputs are rounded (to 8
+significant bits), as in mixed-precision training on GPUs.
 
 Every function here runs under ``torch.no_grad()`` and expects activations it returned
 itself. ``tests/test_mlp_grad.py`` checks every gradient against autograd.
@@ -30,6 +32,9 @@ from torch import Tensor, nn
 
 LOW = torch.bfloat16
 """The dtype of the low-precision products."""
+
+LOW_MIN_WIDTH = 64
+"""Layers narrower than this on either side keep float32 products (too small to gain)."""
 
 
 class TwinQCritic(nn.Module):
@@ -86,24 +91,26 @@ class Trace:
         return self.inputs[-1]
 
 
-def _is_low(layer: int, layers: int, low_precision: bool) -> bool:
-    """Hidden-to-hidden layers (neither first nor last) run low when asked."""
-    return low_precision and 0 < layer < layers - 1
+def _is_low(weight: Tensor, low_precision: bool) -> bool:
+    """Whether the layer of ``weight`` ([..., fan_in, fan_out] or [fan_out, fan_in]) runs
+    its products in bfloat16."""
+    return low_precision and min(weight.shape[-2:]) >= LOW_MIN_WIDTH
 
 
 def twin_forward(critic: TwinQCritic, inputs: Tensor, low_precision: bool = False) -> Trace:
     """The trace of both copies on ``inputs`` [B, in]: hidden activations [copies, B, width]
     after ReLU, output ``q`` [copies, B, 1]."""
     trace = Trace([inputs])
-    x = inputs.expand(critic.copies, -1, -1)
+    x = inputs
     layers = len(critic.weights)
     for i, (weight, bias) in enumerate(zip(critic.weights, critic.biases, strict=True)):
-        if _is_low(i, layers, low_precision):
-            trace.low_inputs[i] = x_low = x.to(LOW)
+        if _is_low(weight, low_precision):
+            x_low = x.to(LOW)
+            trace.low_inputs[i] = x_low = x_low.expand(critic.copies, -1, -1) if i == 0 else x_low
             trace.low_weights[i] = weight_low = weight.to(LOW)
             x = torch.bmm(x_low, weight_low).float().add_(bias)
         else:
-            x = torch.baddbmm(bias, x, weight)
+            x = torch.baddbmm(bias, x.expand(critic.copies, -1, -1) if i == 0 else x, weight)
         if i < layers - 1:
             x.relu_()
         trace.inputs.append(x)
@@ -122,7 +129,8 @@ def twin_backward(critic: TwinQCritic, trace: Trace, grad_q: Tensor) -> None:
         if i in trace.low_weights:
             grad_low = grad.to(LOW)
             weight.grad.copy_(torch.bmm(trace.low_inputs[i].transpose(1, 2), grad_low))
-            grad = torch.bmm(grad_low, trace.low_weights[i].transpose(1, 2)).float()
+            if i:
+                grad = torch.bmm(grad_low, trace.low_weights[i].transpose(1, 2)).float()
         else:
             if i == 0:
                 inputs_t = layer_input.t().expand(critic.copies, -1, -1)
@@ -146,9 +154,7 @@ def q_input_gradient(
     for every row: the critic's part of the actor's gradient. No parameter gradients."""
     layers = len(critic.weights)
     weights = [weight[copy] for weight in critic.weights]
-    low_weights = {
-        i: weights[i].to(LOW) for i in range(layers) if _is_low(i, layers, low_precision)
-    }
+    low_weights = {i: w.to(LOW) for i, w in enumerate(weights) if _is_low(w, low_precision)}
     activations = [inputs]
     x = inputs
     for i, (weight, bias) in enumerate(zip(weights, critic.biases, strict=True)):
@@ -183,7 +189,7 @@ def actor_forward(
     trace = Trace([inputs])
     x = inputs
     for i, layer in enumerate(layers):
-        if _is_low(i, len(layers), low_precision):
+        if _is_low(layer.weight, low_precision):
             trace.low_inputs[i] = x_low = x.to(LOW)
             trace.low_weights[i] = weight_low = layer.weight.to(LOW)
             x = torch.mm(x_low, weight_low.t()).float().add_(layer.bias)
@@ -209,7 +215,8 @@ def actor_backward(layers: Sequence[nn.Linear], trace: Trace, grad_output: Tenso
         if i in trace.low_weights:
             grad_low = grad.to(LOW)
             layer.weight.grad.copy_(torch.mm(grad_low.t(), trace.low_inputs[i]))
-            grad = torch.mm(grad_low, trace.low_weights[i]).float()
+            if i:
+                grad = torch.mm(grad_low, trace.low_weights[i]).float()
         else:
             torch.mm(grad.t(), layer_input, out=layer.weight.grad)
             if i:
