@@ -28,7 +28,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -182,40 +182,44 @@ class RunDir:
         write_replay: Any,
     ) -> Path:
         """Write a complete checkpoint atomically; ``write_replay(folder)`` saves replay."""
-        name = f"step_{step:09d}"
-        final = self.checkpoints / name
-        tmp = self.checkpoints / f".tmp-{name}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        torch.save(policy.state_dict(), tmp / "policy.pt")
-        torch.save(dict(agent_state), tmp / "agent.pt")
-        write_replay(tmp / "replay")
-        (tmp / "state.json").write_text(json.dumps(dict(state), indent=2) + "\n")
-        if final.exists():
-            shutil.rmtree(final)
-        tmp.replace(final)
-        atomic_write_text(self.checkpoints / "latest", name + "\n")
-        best = self.best_policy_folder()
-        self._remove_folders_except(name, "" if best is None else best.name)
-        return final
+
+        def write(folder: Path) -> None:
+            torch.save(policy.state_dict(), folder / "policy.pt")
+            torch.save(dict(agent_state), folder / "agent.pt")
+            write_replay(folder / "replay")
+            (folder / "state.json").write_text(json.dumps(dict(state), indent=2) + "\n")
+
+        return self._publish(f"step_{step:09d}", "latest", write, keep=self.best_policy_folder())
 
     def save_best_policy(self, step: int, policy: TorchPolicy, mean: float, std: float) -> Path:
         """Write ``policy`` as the run's best (evaluated at ``step`` with ``mean`` ± ``std``),
         atomically, then drop the previous best."""
-        name = f"best_step_{step:09d}"
+
+        def write(folder: Path) -> None:
+            torch.save(policy.state_dict(), folder / "policy.pt")
+            record = {"step": step, "eval_mean": mean, "eval_std": std}
+            (folder / "state.json").write_text(json.dumps(record, indent=2) + "\n")
+
+        return self._publish(f"best_step_{step:09d}", "best", write, keep=self.latest_checkpoint())
+
+    def _publish(
+        self, name: str, pointer: str, write: Callable[[Path], None], keep: Path | None
+    ) -> Path:
+        """Fill ``checkpoints/name`` through a temporary folder and a rename, point the file
+        ``pointer`` at it (atomically), then remove every other folder but ``keep``."""
         final = self.checkpoints / name
         tmp = self.checkpoints / f".tmp-{name}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
-        torch.save(policy.state_dict(), tmp / "policy.pt")
-        record = {"step": step, "eval_mean": mean, "eval_std": std}
-        (tmp / "state.json").write_text(json.dumps(record, indent=2) + "\n")
+        write(tmp)
         if final.exists():
             shutil.rmtree(final)
         tmp.replace(final)
-        atomic_write_text(self.checkpoints / "best", name + "\n")
-        latest = self.latest_checkpoint()
-        self._remove_folders_except(name, "" if latest is None else latest.name)
+        atomic_write_text(self.checkpoints / pointer, name + "\n")
+        kept = {name, keep.name if keep is not None else ""}
+        for old in self.checkpoints.iterdir():
+            if old.is_dir() and old.name not in kept:
+                shutil.rmtree(old, ignore_errors=True)
         return final
 
     def best_eval(self) -> tuple[int, float] | None:
@@ -225,11 +229,6 @@ class RunDir:
             return None
         record = json.loads((folder / "state.json").read_text())
         return int(record["step"]), float(record["eval_mean"])
-
-    def _remove_folders_except(self, *keep: str) -> None:
-        for old in self.checkpoints.iterdir():
-            if old.is_dir() and old.name not in keep:
-                shutil.rmtree(old, ignore_errors=True)
 
     def load_checkpoint(self, folder: Path) -> tuple[dict[str, Any], dict[str, Any], dict]:
         """(policy state dict, agent state, trainer state) of the checkpoint in ``folder``."""
