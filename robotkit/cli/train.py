@@ -219,6 +219,7 @@ def train(
                 device=device or "twin",
                 **fields,
             )
+            config.resolved()  # a bad value is reported before anything is announced
             if run_dir is None:
                 stamp = time.strftime("%Y%m%d-%H%M%S")
                 run_dir = Path("runs") / f"{robot}-{algo}-seed{config.seed}-{stamp}"

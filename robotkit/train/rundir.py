@@ -170,6 +170,11 @@ class RunDir:
         pointer = name in ("latest", "best")
         folder = self._pointed(name) if pointer else self.checkpoints / name
         if folder is None or not (folder / "state.json").is_file():
+            if name == "best":
+                raise ValueError(
+                    f"{self.path} has no best policy yet: no evaluation has run "
+                    "(one runs every --eval-interval steps)"
+                )
             raise ValueError(f"{self.path} has no checkpoint {name!r} yet")
         return folder
 
