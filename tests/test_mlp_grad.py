@@ -150,3 +150,17 @@ def test_a_td3_update_moves_only_what_it_should() -> None:
     )
     losses = agent.pop_losses()
     assert np.isfinite(losses["critic_loss"]) and np.isfinite(losses["actor_loss"])
+
+
+def test_a_checkpoint_with_the_old_two_critic_layout_gets_a_clear_error() -> None:
+    from robotkit.agents.policy import build_policy
+    from robotkit.train.config import TrainConfig
+    from robotkit.train.loop import make_agent
+
+    config = TrainConfig(algo="td3", hidden=(32, 32)).resolved()
+    agent = make_agent(config, build_policy(config), np.random.default_rng(0))
+    state = agent.state_dict()
+    old = {k: v for k, v in state.items() if "critic" not in k} | {"qf1": {}, "qf2": {}}
+    with pytest.raises(ValueError, match="two networks"):
+        agent.load_state_dict(old)
+    agent.load_state_dict(state)  # the current layout loads

@@ -114,8 +114,8 @@ class TD3(Agent):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if "qf1" in state and "critic" not in state:
             raise ValueError(
-                "this checkpoint holds TD3 critics in the layout of robotkit before 0.2 "
-                "(qf1, qf2); it cannot be resumed by this version: start a new run, or "
-                "export its policy, which is unaffected"
+                "this checkpoint holds TD3's critics as two networks (qf1, qf2), the layout "
+                "of an earlier robotkit; this one keeps them stacked and cannot resume it: "
+                "start a new run (its policy still loads, exports and runs)"
             )
         super().load_state_dict(state)
