@@ -29,6 +29,11 @@ class RolloutPolicy:
         if text in ("random", "zero"):
             return cls(text)
         path = Path(text)
+        if (path / "config.json").is_file() and (path / "checkpoints").is_dir():
+            raise ValueError(
+                f"{text} is a training run; export its policy first: robotkit export {text} "
+                "--checkpoint best -o policy.onnx"
+            )
         if not path.is_file():
             raise FileNotFoundError(f"policy must be 'random', 'zero' or an ONNX file; {text!r}")
         return cls("onnx", path)

@@ -41,3 +41,11 @@ def test_rollout_writes_the_first_episode_as_frames(tmp_path: Path) -> None:
     frames = sorted(result.video.glob("frame_*.png"))
     assert len(frames) == 12
     assert frames[0].read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+
+
+def test_a_run_directory_as_the_policy_says_to_export_it(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    with pytest.raises(ValueError, match="is a training run; export its policy first"):
+        RolloutPolicy.parse(str(run))
