@@ -2,7 +2,8 @@
 
 Trains each algorithm for each seed (default: R-TD3 and TD3, seeds 0-2, 200,000 steps =
 the paper's 400 episodes of 500 steps) with the trainer's library API, then runs the final
-policy without exploration and prints, per run and per algorithm, the distance walked
+policy and the run's best-evaluated one (``checkpoints/best``) without exploration and
+prints, per run and per algorithm, the distance walked
 along the commanded heading per episode, the mean |Δaction| between successive steps (how
 hard the policy works the servos: the paper's TD3 stripped their gears), the return and
 how many test episodes ended in a fall. Target (issue 7): R-TD3 walks forward at least
@@ -13,10 +14,13 @@ how many test episodes ended in a fall. Target (issue 7): R-TD3 walks forward at
     python bench/learning_quadruped.py --jobs 6                # one process per run
     python bench/learning_quadruped.py --reuse                 # re-test runs in --out
 
-Measured while writing it (one seed, half the budget: 100,000 steps, 10 test episodes, a
-shared 2-core machine; not the full bench): R-TD3 0.36 ± 0.18 m, |Δa| 0.25, 3/10 falls,
-18 min; TD3 2.33 ± 1.29 m, |Δa| 0.41, 5/10 falls, 12 min. On this twin TD3 walked further
-at that budget and R-TD3 moved the servos about half as hard; the target is not shown.
+Measured (the full bench, ``--jobs 3`` on a shared 2-core machine, December 2026; R-TD3
+59 min and TD3 35 min per run; 10 test episodes per policy; details in
+``bench/README_train.md``): R-TD3 walked 6.83 ± 1.14 m per episode over 3 seeds (6.38, 5.72,
+8.40; 5 falls in 30 test episodes), TD3 2.41 ± 2.58 m (0.90, 6.05, 0.29; 15 falls). Each
+run's best-evaluated policy: R-TD3 the same (its best evaluations were its last), TD3
+5.18 ± 2.66 m (7.56, 6.52, 1.47; 6 falls). Target met on both. At half the budget (100k
+steps) neither walked reliably: R-TD3 learns its gait between 135k and 200k steps.
 
 Needs the ``train`` extra (torch). Run directories go under ``--out``; a summary JSON
 is written there too.

@@ -1,8 +1,8 @@
 """Hand-written forward and backward passes of TD3's ReLU MLPs, and its twin critic.
 
 Autograd records every operation, allocates every gradient afresh and runs one backward
-node per operation. For 256-wide networks on a CPU that bookkeeping costs about as much as
-the arithmetic (``bench/throughput.py``). TD3's networks are fixed in shape: ReLU MLPs with a
+node per operation; for 256-wide networks on a CPU that bookkeeping comes on top of the
+arithmetic (``bench/throughput.py``). TD3's networks are fixed in shape: ReLU MLPs with a
 tanh output (the actor) or a linear one (the critics), trained on a squared TD error or on
 the mean of Q. Their gradients are then a few matrix products per layer, which this module
 writes out, straight into each parameter's ``.grad`` buffer. Both critics live in one

@@ -28,8 +28,9 @@ class TD3(Agent):
     """Twin critics, delayed actor and target updates, target policy smoothing.
 
     The gradients are written out by hand (:mod:`robotkit.agents.mlp_grad`) instead of
-    taken by autograd, which on a CPU roughly halves the time of one update; both critics
-    are one :class:`TwinQCritic`. The update rule is Fujimoto's, line for line:
+    taken by autograd, and both critics are one :class:`TwinQCritic`: fewer operations per
+    update (p50 5.4 ms against 5.9 ms with autograd on the benchmark machine; the matrix
+    products are most of what is left). The update rule is Fujimoto's, line for line:
 
     - critic: y = r + γ(1 − done)·min_k Q'_k(s', clip(π'(s') + clip(ε, ±c), ±1)),
       ε ~ N(0, σ²); loss Σ_k mean (Q_k(s, a) − y)²;
