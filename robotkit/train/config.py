@@ -113,6 +113,9 @@ class TrainConfig:
     """``torch.set_num_threads``: one is fastest for these small networks."""
     tune_allocator: bool = True
     """Raise glibc's malloc trim/mmap thresholds for the process (``robotkit.train.speed``)."""
+    flush_denormals: bool = True
+    """Compute subnormal floats as zero on the training threads, which x86 CPUs otherwise do
+    tens of times slower (``robotkit.train.speed``); this also covers the twin's physics."""
     matmul_precision: str = "float32"
     """TD3 family: ``bfloat16`` runs the hidden-to-hidden matrix products of actor and critics
     in bfloat16 with float32 accumulation (several times faster on CPUs with AVX512-BF16 or

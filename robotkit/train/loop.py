@@ -33,7 +33,7 @@ from robotkit.train.config import TrainConfig
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
-from robotkit.train.speed import tune_allocator
+from robotkit.train.speed import flush_denormals, tune_allocator
 
 EVAL_SEED_OFFSET = 100
 """The eval env is seeded with ``seed + 100`` at every evaluation (as Fujimoto's TD3)."""
@@ -156,6 +156,8 @@ class Trainer:
         torch.set_num_threads(c.torch_threads)
         if c.tune_allocator:
             tune_allocator()
+        if c.flush_denormals:
+            flush_denormals()
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
         self.robot = get_robot(c.robot)

@@ -6,6 +6,14 @@ threshold glibc hands it back to the kernel: every update then page-faults its a
 and gradients in afresh. Raising both thresholds keeps that memory in the heap, and measured
 on the pendulum it raises TD3's env steps/s by about 1.7x (``bench/throughput.py``).
 Allocations above the mmap threshold (the replay arrays) are still mapped lazily.
+
+Adam's second-moment estimates of parameters whose gradients are tiny (early in training,
+or a dead unit) decay into float32's subnormal range (below 1.2e-38), and x86 cores compute
+on subnormals through a microcode assist that is tens of times slower than the normal path:
+measured on the pendulum, torch's fused Adam step took 0.74 ms instead of 0.10 ms and TD3's
+step 6.5 ms instead of 5.4 ms. :func:`flush_denormals` turns on flush-to-zero for the
+training thread (as TensorFlow does by default on CPU); values that small are zero to every
+quantity training computes.
 """
 
 from __future__ import annotations
@@ -13,6 +21,8 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import sys
+
+import torch
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -41,3 +51,9 @@ def tune_allocator() -> bool:
     ok = bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD)) and ok
     _tuned = ok
     return ok
+
+
+def flush_denormals() -> bool:
+    """Flush subnormal floats to zero on the calling thread (threads it starts later
+    inherit it); False where the CPU cannot (then nothing changes)."""
+    return bool(torch.set_flush_denormal(True))
