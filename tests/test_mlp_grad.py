@@ -74,9 +74,12 @@ def test_actor_gradient_through_the_first_critic_equals_autograd() -> None:
         trace = actor_forward(layers, features)
         torch.testing.assert_close(trace.output, reference_actor(features))
         inputs = torch.cat((features, trace.output), dim=1)
-        q, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH)
+        q, grad_actions = q_input_gradient(critic, inputs, -1.0 / BATCH, first_column=FEATURES)
         torch.testing.assert_close(-q.mean(), loss.detach())
-        actor_backward(layers, trace, grad_inputs[:, FEATURES:])
+        _, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH)
+        assert grad_inputs.shape == inputs.shape
+        torch.testing.assert_close(grad_inputs[:, FEATURES:], grad_actions)
+        actor_backward(layers, trace, grad_actions)
     for mine, theirs in zip(actor.parameters(), reference_actor.parameters(), strict=True):
         assert mine.grad is not None and theirs.grad is not None
         torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-5, atol=1e-6)
@@ -95,8 +98,10 @@ def _gradients(low_precision: bool, features_dim: int, seed: int = 4) -> list[to
         twin_backward(critic, trace, (trace.output - target) * (2.0 / BATCH))
         acted = actor_forward(layers, features, low_precision)
         inputs = torch.cat((features, acted.output), dim=1)
-        _, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH, 0, low_precision)
-        actor_backward(layers, acted, grad_inputs[:, features_dim:])
+        _, grad_actions = q_input_gradient(
+            critic, inputs, -1.0 / BATCH, 0, low_precision, first_column=features_dim
+        )
+        actor_backward(layers, acted, grad_actions)
     return [p.grad.clone() for p in [*critic.parameters(), *actor.parameters()]]
 
 
@@ -164,3 +169,15 @@ def test_a_checkpoint_with_the_old_two_critic_layout_gets_a_clear_error() -> Non
     with pytest.raises(ValueError, match="two networks"):
         agent.load_state_dict(old)
     agent.load_state_dict(state)  # the current layout loads
+
+
+def test_a_copied_critic_lists_its_own_parameters() -> None:
+    """The target critic is a deep copy: its layer list must hold its own tensors, or the
+    target would silently be the online critic."""
+    critic = TwinQCritic(FEATURES, ACTIONS, (16, 16))
+    target = copy.deepcopy(critic)
+    for (weight, bias), own_weight, own_bias in zip(
+        target.layers, target.weights, target.biases, strict=True
+    ):
+        assert weight is own_weight and bias is own_bias
+    assert all(w is not v for (w, _), (v, _) in zip(target.layers, critic.layers, strict=True))

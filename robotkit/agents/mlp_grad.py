@@ -59,16 +59,16 @@ class TwinQCritic(nn.Module):
             bias = torch.empty(copies, 1, fan_out).uniform_(-bound, bound)
             self.weights.append(nn.Parameter(weight))
             self.biases.append(nn.Parameter(bias))
-
-    @property
-    def copies(self) -> int:
-        return int(self.weights[0].shape[0])
+        self.copies = copies
+        # (weight, bias) per layer, as a plain list: indexing a ParameterList goes through
+        # nn.Module's attribute machinery, which costs more than a small layer's arithmetic
+        self.layers: list[tuple[Tensor, Tensor]] = list(zip(self.weights, self.biases))
 
     def forward(self, feature: Tensor, action: Tensor) -> Tensor:
         """Q of every copy, [copies, B, 1] (with autograd)."""
         x = torch.cat((feature, action), dim=1).expand(self.copies, -1, -1)
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+        last = len(self.layers) - 1
+        for i, (weight, bias) in enumerate(self.layers):
             x = torch.baddbmm(bias, x, weight)
             if i < last:
                 x = torch.relu(x)
@@ -102,8 +102,8 @@ def twin_forward(critic: TwinQCritic, inputs: Tensor, low_precision: bool = Fals
     after ReLU, output ``q`` [copies, B, 1]."""
     trace = Trace([inputs])
     x = inputs
-    layers = len(critic.weights)
-    for i, (weight, bias) in enumerate(zip(critic.weights, critic.biases, strict=True)):
+    layers = len(critic.layers)
+    for i, (weight, bias) in enumerate(critic.layers):
         if _is_low(weight, low_precision):
             x_low = x.to(LOW)
             trace.low_inputs[i] = x_low = x_low.expand(critic.copies, -1, -1) if i == 0 else x_low
@@ -121,8 +121,8 @@ def twin_backward(critic: TwinQCritic, trace: Trace, grad_q: Tensor) -> None:
     """Write d loss/d parameter of every copy into ``.grad``, given d loss/d q [copies, B, 1]
     and the trace of :func:`twin_forward`."""
     grad = grad_q
-    for i in reversed(range(len(critic.weights))):
-        weight, bias = critic.weights[i], critic.biases[i]
+    for i in reversed(range(len(critic.layers))):
+        weight, bias = critic.layers[i]
         assert weight.grad is not None and bias.grad is not None
         layer_input = trace.inputs[i]
         torch.sum(grad, dim=1, keepdim=True, out=bias.grad)
@@ -149,52 +149,61 @@ def q_input_gradient(
     grad_q: float,
     copy: int = 0,
     low_precision: bool = False,
+    first_column: int = 0,
 ) -> tuple[Tensor, Tensor]:
-    """(Q of copy ``copy`` [B, 1], d loss/d inputs [B, in]) where d loss/d Q = ``grad_q``
-    for every row: the critic's part of the actor's gradient. No parameter gradients."""
-    layers = len(critic.weights)
-    weights = [weight[copy] for weight in critic.weights]
+    """(Q of copy ``copy`` [B, 1], d loss/d ``inputs[:, first_column:]``) where d loss/d Q =
+    ``grad_q`` for every row: the critic's part of the actor's gradient, whose actions are
+    the columns from ``first_column`` on (the feature's columns are then never multiplied
+    out). No parameter gradients."""
+    layers = len(critic.layers)
+    weights = [weight[copy] for weight, _ in critic.layers]
+    biases = [bias[copy] for _, bias in critic.layers]
     low_weights = {i: w.to(LOW) for i, w in enumerate(weights) if _is_low(w, low_precision)}
     activations = [inputs]
     x = inputs
-    for i, (weight, bias) in enumerate(zip(weights, critic.biases, strict=True)):
+    for i, (weight, bias) in enumerate(zip(weights, biases, strict=True)):
         if i in low_weights:
-            x = torch.mm(x.to(LOW), low_weights[i]).float().add_(bias[copy])
+            x = torch.mm(x.to(LOW), low_weights[i]).float().add_(bias)
         else:
-            x = torch.addmm(bias[copy], x, weight)
+            x = torch.addmm(bias, x, weight)
         if i < layers - 1:
             x.relu_()
         activations.append(x)
     q = activations[-1]
     grad = torch.full_like(q, grad_q)
-    for i in reversed(range(layers)):
+    for i in reversed(range(1, layers)):
         if i in low_weights:
             grad = torch.mm(grad.to(LOW), low_weights[i].t()).float()
         else:
             grad = torch.mm(grad, weights[i].t())
-        if i:
-            grad = torch.ops.aten.threshold_backward(grad, activations[i], 0.0)
-    return q, grad
+        grad = torch.ops.aten.threshold_backward(grad, activations[i], 0.0)
+    # the inputs' columns that are asked for, in float32 (a few actions: a narrow product)
+    return q, torch.mm(grad, weights[0][first_column:].t())
 
 
-def linear_layers(module: nn.Module) -> list[nn.Linear]:
-    """The ``nn.Linear`` layers of ``module`` in order (an actor's MLP)."""
-    return [layer for layer in module.modules() if isinstance(layer, nn.Linear)]
+Dense = tuple[Tensor, Tensor]
+"""One ``nn.Linear`` layer as (weight [out, in], bias [out])."""
 
 
-def actor_forward(
-    layers: Sequence[nn.Linear], inputs: Tensor, low_precision: bool = False
-) -> Trace:
+def linear_layers(module: nn.Module) -> list[Dense]:
+    """(weight, bias) of every ``nn.Linear`` layer of ``module`` in order (an actor's MLP),
+    as plain tensors: the same objects the module trains, without its attribute lookups."""
+    return [
+        (layer.weight, layer.bias) for layer in module.modules() if isinstance(layer, nn.Linear)
+    ]
+
+
+def actor_forward(layers: Sequence[Dense], inputs: Tensor, low_precision: bool = False) -> Trace:
     """The trace of a ReLU MLP with a tanh output (the actor) on ``inputs`` [B, in]."""
     trace = Trace([inputs])
     x = inputs
-    for i, layer in enumerate(layers):
-        if _is_low(layer.weight, low_precision):
+    for i, (weight, bias) in enumerate(layers):
+        if _is_low(weight, low_precision):
             trace.low_inputs[i] = x_low = x.to(LOW)
-            trace.low_weights[i] = weight_low = layer.weight.to(LOW)
-            x = torch.mm(x_low, weight_low.t()).float().add_(layer.bias)
+            trace.low_weights[i] = weight_low = weight.to(LOW)
+            x = torch.mm(x_low, weight_low.t()).float().add_(bias)
         else:
-            x = torch.addmm(layer.bias, x, layer.weight.t())
+            x = torch.addmm(bias, x, weight.t())
         if i < len(layers) - 1:
             x.relu_()
         else:
@@ -203,24 +212,24 @@ def actor_forward(
     return trace
 
 
-def actor_backward(layers: Sequence[nn.Linear], trace: Trace, grad_output: Tensor) -> None:
+def actor_backward(layers: Sequence[Dense], trace: Trace, grad_output: Tensor) -> None:
     """Write d loss/d parameter into ``.grad`` given d loss/d action [B, action_dim]."""
     action = trace.output
     grad = grad_output * (1.0 - action * action)  # through tanh
     for i in reversed(range(len(layers))):
-        layer = layers[i]
-        assert layer.weight.grad is not None and layer.bias.grad is not None
+        weight, bias = layers[i]
+        assert weight.grad is not None and bias.grad is not None
         layer_input = trace.inputs[i]
-        torch.sum(grad, dim=0, out=layer.bias.grad)
+        torch.sum(grad, dim=0, out=bias.grad)
         if i in trace.low_weights:
             grad_low = grad.to(LOW)
-            layer.weight.grad.copy_(torch.mm(grad_low.t(), trace.low_inputs[i]))
+            weight.grad.copy_(torch.mm(grad_low.t(), trace.low_inputs[i]))
             if i:
                 grad = torch.mm(grad_low, trace.low_weights[i]).float()
         else:
-            torch.mm(grad.t(), layer_input, out=layer.weight.grad)
+            torch.mm(grad.t(), layer_input, out=weight.grad)
             if i:
-                grad = torch.mm(grad, layer.weight)
+                grad = torch.mm(grad, weight)
         if i:
             grad = torch.ops.aten.threshold_backward(grad, layer_input, 0.0)
 

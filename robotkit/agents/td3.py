@@ -107,8 +107,10 @@ class TD3(Agent):
         trace = actor_forward(self.actor_layers, batch.features, self.low_precision)
         inputs = torch.cat((batch.features, trace.output), dim=1)
         grad_q = -1.0 / inputs.shape[0]  # loss = −mean Q_1
-        q, grad_inputs = q_input_gradient(self.critic, inputs, grad_q, 0, self.low_precision)
-        actor_backward(self.actor_layers, trace, grad_inputs[:, self.feature_dim :])
+        q, grad_actions = q_input_gradient(
+            self.critic, inputs, grad_q, 0, self.low_precision, first_column=self.feature_dim
+        )
+        actor_backward(self.actor_layers, trace, grad_actions)
         self._apply_gradients(self.actor_optimizer, self.actor_params)
         self._log(1, -q.mean())
 
