@@ -12,9 +12,10 @@ one env step, and the p50/p99 of one update against the pendulum's 60 ms control
     python bench/throughput.py --threads 2      # both cores
 
 Each contender runs in its own process (a fresh allocator and thread pool). robotkit tunes
-glibc's malloc thresholds for itself (``robotkit.train.speed``); SB3 is measured as it comes
-and, for reference, with the same tuning. A benchmark prints figures; it asserts nothing.
-Numbers from a shared machine vary: compare the ratios of one run, not absolute rates.
+glibc's malloc thresholds and flushes subnormal floats for itself (``robotkit.train.speed``);
+SB3 is measured as it comes and, for reference, with the same two settings. A benchmark
+prints figures; it asserts nothing. Numbers from a shared machine vary: compare the ratios
+of one run, not absolute rates.
 """
 
 from __future__ import annotations
@@ -98,9 +99,10 @@ def sb3_rate(steps: int, threads: int, tuned: bool = False) -> tuple[float, floa
 
     torch.set_num_threads(threads)
     if tuned:
-        from robotkit.train.speed import tune_allocator
+        from robotkit.train.speed import flush_denormals, tune_allocator
 
         tune_allocator()
+        flush_denormals()
     env = gym.make("robotkit/Pendulum-v0")
     model = TD3(
         "MlpPolicy",
@@ -214,7 +216,7 @@ def main() -> None:
         "r-td3@bfloat16": "robotkit r-td3 bf16",
     }
     if not args.no_sb3:
-        names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned malloc"}
+        names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned"}
     print("env steps/s with one update per step; 'per CPU s' divides by the process's CPU")
     print("time, which a busy shared machine disturbs less than wall time")
     rates: dict[str, tuple[float, float]] = {}
@@ -231,13 +233,14 @@ def main() -> None:
         td3, r_td3 = f"robotkit td3{suffix}", f"robotkit r-td3{suffix}"
         if "SB3 TD3" in rates:
             print(f"{td3 + ' / SB3 TD3:':31s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
-        if "SB3 TD3, tuned malloc" in rates:
-            print(f"{td3 + ' / SB3 tuned:':31s}{ratio(td3, 'SB3 TD3, tuned malloc')}")
+        if "SB3 TD3, tuned" in rates:
+            print(f"{td3 + ' / SB3 tuned:':31s}{ratio(td3, 'SB3 TD3, tuned')}")
         print(f"{r_td3 + ' / td3:':31s}{ratio(r_td3, td3)}   (target >= 0.8x)")
 
-    from robotkit.train.speed import tune_allocator
+    from robotkit.train.speed import flush_denormals, tune_allocator
 
     tune_allocator()
+    flush_denormals()
     period_ms = get_robot("pendulum").control_period_s * 1e3
     for algo, precision in (("td3", "float32"), ("r-td3", "float32"), ("td3", "bfloat16")):
         times, encode_ms = update_and_gru_timing(algo, args.updates, args.threads, precision)

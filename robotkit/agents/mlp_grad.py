@@ -62,7 +62,7 @@ class TwinQCritic(nn.Module):
         self.copies = copies
         # (weight, bias) per layer, as a plain list: indexing a ParameterList goes through
         # nn.Module's attribute machinery, which costs more than a small layer's arithmetic
-        self.layers: list[tuple[Tensor, Tensor]] = list(zip(self.weights, self.biases))
+        self.layers: list[tuple[Tensor, Tensor]] = list(zip(self.weights, self.biases, strict=True))
 
     def forward(self, feature: Tensor, action: Tensor) -> Tensor:
         """Q of every copy, [copies, B, 1] (with autograd)."""
