@@ -175,6 +175,42 @@ def update_and_gru_timing(
     return times * 1e3, encode_ms
 
 
+def update_gflop(algo: str) -> float:
+    """Matrix-product arithmetic of one update of ``algo`` on the pendulum, GFLOP, counted by
+    torch's FLOP counter over two updates (one with the delayed actor step) of the agent."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from robotkit.agents.policy import build_policy
+    from robotkit.train.loop import make_agent
+    from robotkit.train.replay import Batch
+
+    config = TrainConfig(algo=algo).resolved()
+    assert config.batch_size is not None and config.policy_delay == 2
+    policy = build_policy(config)
+    agent = make_agent(config, policy, np.random.default_rng(0))
+    rows, feature_dim, action_dim = config.batch_size, policy.encoder.feature_dim, policy.action_dim
+    features = torch.randn(rows, feature_dim)
+    actions = torch.rand(rows, action_dim) * 2 - 1
+    batch = Batch(features, actions, torch.randn(rows, 1), features.flip(0), torch.zeros(rows, 1))
+    with FlopCounterMode(display=False) as counter:
+        agent.update(batch, 0)
+        agent.update(batch, 1)
+    return counter.get_total_flops() / 2 / 1e9
+
+
+def product_gflops(threads: int, repeats: int = 300) -> float:
+    """GFLOP/s of a float32 256x256 by 256x256 product, the networks' main one, here."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(256, 256), torch.randn(256, 256)
+    out = torch.empty(256, 256)
+    for _ in range(30):
+        torch.mm(a, b, out=out)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        torch.mm(a, b, out=out)
+    return 2 * 256**3 * repeats / (time.perf_counter() - start) / 1e9
+
+
 def contender_rate(name: str, steps: int, threads: int) -> tuple[float, float] | None:
     """Run one contender in a fresh Python process: (wall, CPU) steps/s, None if absent."""
     command = [sys.executable, __file__, "--contender", name, "--steps", str(steps)]
@@ -236,6 +272,21 @@ def main() -> None:
         if "SB3 TD3, tuned" in rates:
             print(f"{td3 + ' / SB3 tuned:':31s}{ratio(td3, 'SB3 TD3, tuned')}")
         print(f"{r_td3 + ' / td3:':31s}{ratio(r_td3, td3)}   (target >= 0.8x)")
+
+    # what the arithmetic alone allows: the matrix-product limit of both algorithms
+    gflop = {algo: update_gflop(algo) for algo in ("td3", "r-td3")}
+    gflops = product_gflops(args.threads)
+    limit = {algo: gflops / work for algo, work in gflop.items()}
+    print(
+        f"matrix products per update: td3 {gflop['td3']:.3f} GFLOP, r-td3 "
+        f"{gflop['r-td3']:.3f} (ratio {gflop['td3'] / gflop['r-td3']:.2f}: what r-td3 / td3 "
+        "tends to as both near the limit)"
+    )
+    line = f"float32 products here: {gflops:.0f} GFLOP/s, so at most td3 {limit['td3']:.0f}"
+    line += f" and r-td3 {limit['r-td3']:.0f} updates/s"
+    if "SB3 TD3" in rates:
+        line += f" (td3: {limit['td3'] / rates['SB3 TD3'][0]:.2f}x SB3's steps/s)"
+    print(line)
 
     from robotkit.train.speed import flush_denormals, tune_allocator
 
