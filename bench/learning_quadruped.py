@@ -13,6 +13,7 @@ how many test episodes ended in a fall. Target (issue 7): R-TD3 walks forward at
     python bench/learning_quadruped.py --steps 2000 --seeds 0  # a smoke run (minutes)
     python bench/learning_quadruped.py --jobs 6                # one process per run
     python bench/learning_quadruped.py --reuse                 # re-test runs in --out
+    python bench/learning_quadruped.py --matmul-precision bfloat16 --algos r-td3
 
 Measured (the full bench, ``--jobs 3`` on a shared 2-core machine, December 2026; R-TD3
 59 min and TD3 35 min per run; 10 test episodes per policy; details in
@@ -128,8 +129,10 @@ def run_one(algo: str, seed: int, args: argparse.Namespace) -> RunResult:
         eval_interval=min(5_000, args.steps),
         eval_episodes=args.eval_episodes,
         checkpoint_interval=min(10_000, args.steps),
+        matmul_precision=args.matmul_precision,
     )
-    run_dir = Path(args.out) / f"quadruped-{algo}-seed{seed}"
+    precision = "" if args.matmul_precision == "float32" else f"-{args.matmul_precision}"
+    run_dir = Path(args.out) / f"quadruped-{algo}{precision}-seed{seed}"
     if args.reuse and (run_dir / "config.json").is_file():
         steps, minutes, last_eval = _finished(run_dir)
     else:
@@ -188,6 +191,12 @@ def main() -> None:
     parser.add_argument("--test-episodes", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=1, help="runs trained in parallel")
     parser.add_argument("--out", default="runs/bench-learning-quadruped")
+    parser.add_argument(
+        "--matmul-precision",
+        choices=["float32", "bfloat16"],
+        default="float32",
+        help="TD3 family: hidden layers' products in bfloat16 (the trainer's option)",
+    )
     parser.add_argument(
         "--reuse", action="store_true", help="test runs already in --out instead of training"
     )
