@@ -61,7 +61,9 @@ class TwinQCritic(nn.Module):
             self.biases.append(nn.Parameter(bias))
         self.copies = copies
         # (weight, bias) per layer, as a plain list: indexing a ParameterList goes through
-        # nn.Module's attribute machinery, which costs more than a small layer's arithmetic
+        # nn.Module's attribute machinery, which costs more than a small layer's arithmetic.
+        # It holds the parameters themselves, which load_state_dict and deepcopy keep (not
+        # load_state_dict(assign=True), which would replace them).
         self.layers: list[tuple[Tensor, Tensor]] = list(zip(self.weights, self.biases, strict=True))
 
     def forward(self, feature: Tensor, action: Tensor) -> Tensor:
