@@ -132,7 +132,12 @@ _SHAPING = {
 )
 @click.option("--encoder-seed", type=int, default=None, help="[--seed]")
 @click.option("--stack-k", type=click.IntRange(min=1), default=None, help="stack-td3 history [4].")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="torch threads [1].")
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="torch threads [1; 2 is faster on an otherwise idle machine, far slower on a busy one].",
+)
 @click.option(
     "--matmul-precision",
     type=click.Choice(["float32", "bfloat16"]),
