@@ -10,10 +10,10 @@ Allocations above the mmap threshold (the replay arrays) are still mapped lazily
 Adam's second-moment estimates of parameters whose gradients are tiny (early in training,
 or a dead unit) decay into float32's subnormal range (below 1.2e-38), and x86 cores compute
 on subnormals through a microcode assist that is tens of times slower than the normal path:
-measured on the pendulum, torch's fused Adam step took 0.74 ms instead of 0.10 ms and TD3's
-step 6.5 ms instead of 5.4 ms. :func:`flush_denormals` turns on flush-to-zero for the
-training thread (as TensorFlow does by default on CPU); values that small are zero to every
-quantity training computes.
+measured on the pendulum, torch's fused Adam step took 0.74 ms instead of 0.10 ms, and
+back-to-back TD3 runs trained at 148-193 env steps/s against 117-170 without flushing.
+:func:`flush_denormals` turns on flush-to-zero for the training thread (as TensorFlow does
+by default on CPU); values that small are zero to every quantity training computes.
 """
 
 from __future__ import annotations
