@@ -52,9 +52,10 @@ def rates_of(marks: Marks) -> tuple[float, float]:
 
 
 def robotkit_rate(
-    algo: str, steps: int, threads: int, precision: str = "float32"
+    algo: str, steps: int, threads: int, precision: str = "float32", compile_update: bool = False
 ) -> tuple[float, float]:
-    """Env steps/s of robotkit ``algo`` after warm-up (setup and checkpoints excluded)."""
+    """Env steps/s of robotkit ``algo`` after warm-up (setup, the compile of a compiled
+    update, which happens at the first updates, and checkpoints excluded)."""
     marks: Marks = []
 
     def record(progress: Progress) -> None:
@@ -69,6 +70,7 @@ def robotkit_rate(
         buffer_size=WARMUP + steps + 100,
         torch_threads=threads,
         matmul_precision=precision,
+        compile_update=compile_update,
     )
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
@@ -128,14 +130,16 @@ def sb3_rate(steps: int, threads: int, tuned: bool = False) -> tuple[float, floa
 
 
 def update_and_gru_timing(
-    algo: str, updates: int, threads: int, precision: str = "float32"
+    algo: str, updates: int, threads: int, precision: str = "float32", compile_update: bool = False
 ) -> tuple[np.ndarray, float]:
     """Times (ms) of ``updates`` single updates on a filled replay, and one GRU step (ms)."""
     from robotkit.agents.policy import build_policy
     from robotkit.train.loop import make_agent
 
     torch.set_num_threads(threads)
-    config = TrainConfig(algo=algo, matmul_precision=precision).resolved()
+    config = TrainConfig(
+        algo=algo, matmul_precision=precision, compile_update=compile_update
+    ).resolved()
     policy = build_policy(config)
     rng = np.random.default_rng(0)
     agent = make_agent(config, policy, rng)
@@ -227,8 +231,9 @@ def run_contender(name: str, steps: int, threads: int) -> None:
     elif name == "sb3-tuned":
         rate = sb3_rate(steps, threads, tuned=True)
     else:
+        name, _, compiled = name.partition("+")
         algo, _, precision = name.partition("@")
-        rate = robotkit_rate(algo, steps, threads, precision or "float32")
+        rate = robotkit_rate(algo, steps, threads, precision or "float32", compiled == "compile")
     print("RATE none" if rate is None else f"RATE {rate[0]} {rate[1]}")
 
 
@@ -238,6 +243,9 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=1000, help="updates for the p99")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for all")
     parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
+    parser.add_argument(
+        "--compile-float32", action="store_true", help="also time compiled float32 updates"
+    )
     parser.add_argument("--contender", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.contender:
@@ -250,7 +258,11 @@ def main() -> None:
         "r-td3": "robotkit r-td3",
         "td3@bfloat16": "robotkit td3 bf16",
         "r-td3@bfloat16": "robotkit r-td3 bf16",
+        "td3@bfloat16+compile": "robotkit td3 bf16 comp",
+        "r-td3@bfloat16+compile": "robotkit r-td3 bf16 comp",
     }
+    if args.compile_float32:
+        names |= {"td3+compile": "robotkit td3 comp", "r-td3+compile": "robotkit r-td3 comp"}
     if not args.no_sb3:
         names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned"}
     print("env steps/s with one update per step; 'per CPU s' divides by the process's CPU")
@@ -265,8 +277,10 @@ def main() -> None:
     def ratio(a: str, b: str) -> str:
         return f"{rates[a][0] / rates[b][0]:5.2f}x wall, {rates[a][1] / rates[b][1]:5.2f}x CPU"
 
-    for suffix in ("", " bf16"):
+    for suffix in ("", " comp", " bf16", " bf16 comp"):
         td3, r_td3 = f"robotkit td3{suffix}", f"robotkit r-td3{suffix}"
+        if td3 not in rates or r_td3 not in rates:
+            continue
         if "SB3 TD3" in rates:
             print(f"{td3 + ' / SB3 TD3:':31s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
         if "SB3 TD3, tuned" in rates:
@@ -293,13 +307,18 @@ def main() -> None:
     tune_allocator()
     flush_denormals()
     period_ms = get_robot("pendulum").control_period_s * 1e3
-    for algo, precision in (("td3", "float32"), ("r-td3", "float32"), ("td3", "bfloat16")):
-        times, encode_ms = update_and_gru_timing(algo, args.updates, args.threads, precision)
+    timed = [("td3", "float32", False), ("r-td3", "float32", False), ("td3", "bfloat16", False)]
+    timed += [("td3", "bfloat16", True), ("r-td3", "bfloat16", True)]
+    for algo, precision, compile_update in timed:
+        times, encode_ms = update_and_gru_timing(
+            algo, args.updates, args.threads, precision, compile_update
+        )
         line = (
-            f"{algo:6s} {precision:8s} update: p50 {np.percentile(times, 50):6.2f} ms, "
+            f"{algo:6s} {precision:8s}{' compiled' if compile_update else '         '} "
+            f"update: p50 {np.percentile(times, 50):6.2f} ms, "
             f"p99 {np.percentile(times, 99):6.2f} ms (control period {period_ms:.0f} ms)"
         )
-        if algo == "r-td3" and precision == "float32":
+        if algo == "r-td3" and precision == "float32" and not compile_update:
             step_ms = 1e3 / rates["robotkit r-td3"][1]
             line += (
                 f"; GRU step {encode_ms * 1e3:.0f} us = {100 * encode_ms / step_ms:.1f}% "

@@ -13,13 +13,12 @@ import torch.nn.functional as F  # noqa: E402, N812
 
 from robotkit.agents.mlp_grad import (  # noqa: E402
     TwinQCritic,
-    actor_backward,
     actor_forward,
-    allocate_gradients,
+    actor_gradients,
     linear_layers,
     q_input_gradient,
-    twin_backward,
     twin_forward,
+    twin_gradients,
 )
 from robotkit.agents.networks import DeterministicActor  # noqa: E402
 
@@ -45,17 +44,18 @@ def test_twin_critic_gradients_equal_autograd(hidden: tuple[int, ...]) -> None:
     loss = F.mse_loss(q[0], target) + F.mse_loss(q[1], target)
     loss.backward()
 
-    allocate_gradients(list(critic.parameters()))
     with torch.no_grad():
-        trace = twin_forward(critic, torch.cat((features, actions), dim=1))
+        trace = twin_forward(critic.layers, torch.cat((features, actions), dim=1))
         torch.testing.assert_close(trace.output, q.detach())
         error = trace.output - target
-        twin_backward(critic, trace, error * (2.0 / BATCH))
-    for mine, theirs in zip(critic.parameters(), reference.parameters(), strict=True):
-        assert mine.grad is not None and theirs.grad is not None
-        torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-5, atol=1e-6)
+        grads = twin_gradients(critic.layers, trace, error * (2.0 / BATCH))
+    assert len(grads) == len(reference.layers)
+    for mine, theirs in zip(grads, reference.layers, strict=True):
+        for grad, parameter in zip(mine, theirs, strict=True):
+            assert parameter.grad is not None
+            torch.testing.assert_close(grad, parameter.grad, rtol=1e-5, atol=1e-6)
     # the two copies are distinct networks (their own draws), so their gradients differ
-    assert not torch.allclose(critic.weights[1].grad[0], critic.weights[1].grad[1])
+    assert not torch.allclose(grads[1][0][0], grads[1][0][1])
 
 
 def test_actor_gradient_through_the_first_critic_equals_autograd() -> None:
@@ -69,20 +69,21 @@ def test_actor_gradient_through_the_first_critic_equals_autograd() -> None:
     loss.backward()  # into the critic too; only the actor's gradients are compared
 
     layers = linear_layers(actor)
-    allocate_gradients(list(actor.parameters()))
     with torch.no_grad():
         trace = actor_forward(layers, features)
         torch.testing.assert_close(trace.output, reference_actor(features))
         inputs = torch.cat((features, trace.output), dim=1)
-        q, grad_actions = q_input_gradient(critic, inputs, -1.0 / BATCH, first_column=FEATURES)
+        q, grad_actions = q_input_gradient(
+            critic.layers, inputs, -1.0 / BATCH, first_column=FEATURES
+        )
         torch.testing.assert_close(-q.mean(), loss.detach())
-        _, grad_inputs = q_input_gradient(critic, inputs, -1.0 / BATCH)
+        _, grad_inputs = q_input_gradient(critic.layers, inputs, -1.0 / BATCH)
         assert grad_inputs.shape == inputs.shape
         torch.testing.assert_close(grad_inputs[:, FEATURES:], grad_actions)
-        actor_backward(layers, trace, grad_actions)
-    for mine, theirs in zip(actor.parameters(), reference_actor.parameters(), strict=True):
-        assert mine.grad is not None and theirs.grad is not None
-        torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-5, atol=1e-6)
+        grads = [g for layer in actor_gradients(layers, trace, grad_actions) for g in layer]
+    for mine, theirs in zip(grads, reference_actor.parameters(), strict=True):
+        assert theirs.grad is not None
+        torch.testing.assert_close(mine, theirs.grad, rtol=1e-5, atol=1e-6)
 
 
 def _gradients(low_precision: bool, features_dim: int, seed: int = 4) -> list[torch.Tensor]:
@@ -91,18 +92,18 @@ def _gradients(low_precision: bool, features_dim: int, seed: int = 4) -> list[to
     critic = TwinQCritic(features_dim, ACTIONS, (256, 256))
     actor = DeterministicActor(features_dim, ACTIONS, (256, 256))
     layers = linear_layers(actor)
-    allocate_gradients([*critic.parameters(), *actor.parameters()])
     features, actions, target = _inputs(seed, features_dim)
     with torch.no_grad():
-        trace = twin_forward(critic, torch.cat((features, actions), dim=1), low_precision)
-        twin_backward(critic, trace, (trace.output - target) * (2.0 / BATCH))
+        inputs = torch.cat((features, actions), dim=1)
+        trace = twin_forward(critic.layers, inputs, low_precision)
+        critic_grads = twin_gradients(critic.layers, trace, (trace.output - target) * (2.0 / BATCH))
         acted = actor_forward(layers, features, low_precision)
         inputs = torch.cat((features, acted.output), dim=1)
         _, grad_actions = q_input_gradient(
-            critic, inputs, -1.0 / BATCH, 0, low_precision, first_column=features_dim
+            critic.layers, inputs, -1.0 / BATCH, 0, low_precision, first_column=features_dim
         )
-        actor_backward(layers, acted, grad_actions)
-    return [p.grad.clone() for p in [*critic.parameters(), *actor.parameters()]]
+        actor_grads = actor_gradients(layers, acted, grad_actions)
+    return [g for layer in (*critic_grads, *actor_grads) for g in layer]
 
 
 @pytest.mark.parametrize("features_dim", [FEATURES, 141])  # 141: a quadruped R-TD3 feature

@@ -5,8 +5,10 @@ node per operation; for 256-wide networks on a CPU that bookkeeping comes on top
 arithmetic (``bench/throughput.py``). TD3's networks are fixed in shape: ReLU MLPs with a
 tanh output (the actor) or a linear one (the critics), trained on a squared TD error or on
 the mean of Q. Their gradients are then a few matrix products per layer, which this module
-writes out, straight into each parameter's ``.grad`` buffer. Both critics live in one
-:class:`TwinQCritic` with stacked weights, so each of their layers is one batched matmul.
+writes out and returns as plain tensors (no ``.grad``, no graph: :mod:`robotkit.agents.td3`
+hands them to Adam). Both critics live in one :class:`TwinQCritic` with stacked weights,
+so each of their layers is one batched matmul. Every function is a plain function of
+tensors, so the same code runs eagerly or compiled by ``torch.compile``.
 
 ``low_precision=True`` runs the matrix products of every layer at least
 :data:`LOW_MIN_WIDTH` wide on both sides (the hidden-to-hidden layers, about 90% of the
@@ -35,6 +37,10 @@ LOW = torch.bfloat16
 
 LOW_MIN_WIDTH = 64
 """Layers narrower than this on either side keep float32 products (too small to gain)."""
+
+Dense = tuple[Tensor, Tensor]
+"""One layer as (weight, bias): [out, in] and [out] for ``nn.Linear`` (an actor), [copies,
+in, out] and [copies, 1, out] for :class:`TwinQCritic`."""
 
 
 class TwinQCritic(nn.Module):
@@ -93,73 +99,86 @@ class Trace:
         return self.inputs[-1]
 
 
+def affine(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """``x @ weight + bias``: one BLAS call eagerly (``addmm``/``baddbmm``). Under
+    ``torch.compile`` a product and an add, which run faster there: the compiler fuses the
+    add into the loop that follows (the ReLU), and a BLAS call that adds a bias costs more
+    set-up than one that does not."""
+    if torch.compiler.is_compiling():
+        return torch.matmul(x, weight) + bias
+    if x.dim() == 3:
+        return torch.baddbmm(bias, x, weight)
+    return torch.addmm(bias, x, weight)
+
+
 def _is_low(weight: Tensor, low_precision: bool) -> bool:
     """Whether the layer of ``weight`` ([..., fan_in, fan_out] or [fan_out, fan_in]) runs
     its products in bfloat16."""
     return low_precision and min(weight.shape[-2:]) >= LOW_MIN_WIDTH
 
 
-def twin_forward(critic: TwinQCritic, inputs: Tensor, low_precision: bool = False) -> Trace:
-    """The trace of both copies on ``inputs`` [B, in]: hidden activations [copies, B, width]
-    after ReLU, output ``q`` [copies, B, 1]."""
+def twin_forward(layers: Sequence[Dense], inputs: Tensor, low_precision: bool = False) -> Trace:
+    """The trace of every copy of a :class:`TwinQCritic` (its ``layers``) on ``inputs``
+    [B, in]: hidden activations [copies, B, width] after ReLU, output ``q`` [copies, B, 1]."""
     trace = Trace([inputs])
+    copies = layers[0][0].shape[0]
     x = inputs
-    layers = len(critic.layers)
-    for i, (weight, bias) in enumerate(critic.layers):
+    for i, (weight, bias) in enumerate(layers):
         if _is_low(weight, low_precision):
             x_low = x.to(LOW)
-            trace.low_inputs[i] = x_low = x_low.expand(critic.copies, -1, -1) if i == 0 else x_low
+            trace.low_inputs[i] = x_low = x_low.expand(copies, -1, -1) if i == 0 else x_low
             trace.low_weights[i] = weight_low = weight.to(LOW)
             x = torch.bmm(x_low, weight_low).float().add_(bias)
         else:
-            x = torch.baddbmm(bias, x.expand(critic.copies, -1, -1) if i == 0 else x, weight)
-        if i < layers - 1:
+            x = affine(x.expand(copies, -1, -1) if i == 0 else x, weight, bias)
+        if i < len(layers) - 1:
             x.relu_()
         trace.inputs.append(x)
     return trace
 
 
-def twin_backward(critic: TwinQCritic, trace: Trace, grad_q: Tensor) -> None:
-    """Write d loss/d parameter of every copy into ``.grad``, given d loss/d q [copies, B, 1]
-    and the trace of :func:`twin_forward`."""
+def twin_gradients(layers: Sequence[Dense], trace: Trace, grad_q: Tensor) -> list[Dense]:
+    """d loss/d (weight, bias) of every layer and copy, given d loss/d q [copies, B, 1] and
+    the trace of :func:`twin_forward`."""
+    copies = layers[0][0].shape[0]
+    grads: list[Dense] = []
     grad = grad_q
-    for i in reversed(range(len(critic.layers))):
-        weight, bias = critic.layers[i]
-        assert weight.grad is not None and bias.grad is not None
+    for i in reversed(range(len(layers))):
+        weight = layers[i][0]
         layer_input = trace.inputs[i]
-        torch.sum(grad, dim=1, keepdim=True, out=bias.grad)
+        grad_bias = torch.sum(grad, dim=1, keepdim=True)
         if i in trace.low_weights:
             grad_low = grad.to(LOW)
-            weight.grad.copy_(torch.bmm(trace.low_inputs[i].transpose(1, 2), grad_low))
+            grad_weight = torch.bmm(trace.low_inputs[i].transpose(1, 2), grad_low).float()
             if i:
                 grad = torch.bmm(grad_low, trace.low_weights[i].transpose(1, 2)).float()
         else:
             if i == 0:
-                inputs_t = layer_input.t().expand(critic.copies, -1, -1)
-                torch.bmm(inputs_t, grad, out=weight.grad)
+                grad_weight = torch.matmul(layer_input.t().expand(copies, -1, -1), grad)
             else:
-                torch.bmm(layer_input.transpose(1, 2), grad, out=weight.grad)
+                grad_weight = torch.matmul(layer_input.transpose(1, 2), grad)
             if i:
-                grad = torch.bmm(grad, weight.transpose(1, 2))
+                grad = torch.matmul(grad, weight.transpose(1, 2))
         if i:
             grad = torch.ops.aten.threshold_backward(grad, layer_input, 0.0)
+        grads.append((grad_weight, grad_bias))
+    return grads[::-1]
 
 
 def q_input_gradient(
-    critic: TwinQCritic,
+    layers: Sequence[Dense],
     inputs: Tensor,
     grad_q: float,
     copy: int = 0,
     low_precision: bool = False,
     first_column: int = 0,
 ) -> tuple[Tensor, Tensor]:
-    """(Q of copy ``copy`` [B, 1], d loss/d ``inputs[:, first_column:]``) where d loss/d Q =
-    ``grad_q`` for every row: the critic's part of the actor's gradient, whose actions are
-    the columns from ``first_column`` on (the feature's columns are then never multiplied
-    out). No parameter gradients."""
-    layers = len(critic.layers)
-    weights = [weight[copy] for weight, _ in critic.layers]
-    biases = [bias[copy] for _, bias in critic.layers]
+    """(Q of copy ``copy`` of a :class:`TwinQCritic` (its ``layers``) [B, 1], d loss/d
+    ``inputs[:, first_column:]``) where d loss/d Q = ``grad_q`` for every row: the critic's
+    part of the actor's gradient, whose actions are the columns from ``first_column`` on
+    (the feature's columns are then never multiplied out). No parameter gradients."""
+    weights = [weight[copy] for weight, _ in layers]
+    biases = [bias[copy] for _, bias in layers]
     low_weights = {i: w.to(LOW) for i, w in enumerate(weights) if _is_low(w, low_precision)}
     activations = [inputs]
     x = inputs
@@ -167,24 +186,20 @@ def q_input_gradient(
         if i in low_weights:
             x = torch.mm(x.to(LOW), low_weights[i]).float().add_(bias)
         else:
-            x = torch.addmm(bias, x, weight)
-        if i < layers - 1:
+            x = affine(x, weight, bias)
+        if i < len(layers) - 1:
             x.relu_()
         activations.append(x)
     q = activations[-1]
     grad = torch.full_like(q, grad_q)
-    for i in reversed(range(1, layers)):
+    for i in reversed(range(1, len(layers))):
         if i in low_weights:
             grad = torch.mm(grad.to(LOW), low_weights[i].t()).float()
         else:
-            grad = torch.mm(grad, weights[i].t())
+            grad = torch.matmul(grad, weights[i].t())
         grad = torch.ops.aten.threshold_backward(grad, activations[i], 0.0)
     # the inputs' columns that are asked for, in float32 (a few actions: a narrow product)
-    return q, torch.mm(grad, weights[0][first_column:].t())
-
-
-Dense = tuple[Tensor, Tensor]
-"""One ``nn.Linear`` layer as (weight [out, in], bias [out])."""
+    return q, torch.matmul(grad, weights[0][first_column:].t())
 
 
 def linear_layers(module: nn.Module) -> list[Dense]:
@@ -205,7 +220,7 @@ def actor_forward(layers: Sequence[Dense], inputs: Tensor, low_precision: bool =
             trace.low_weights[i] = weight_low = weight.to(LOW)
             x = torch.mm(x_low, weight_low.t()).float().add_(bias)
         else:
-            x = torch.addmm(bias, x, weight.t())
+            x = affine(x, weight.t(), bias)
         if i < len(layers) - 1:
             x.relu_()
         else:
@@ -214,30 +229,26 @@ def actor_forward(layers: Sequence[Dense], inputs: Tensor, low_precision: bool =
     return trace
 
 
-def actor_backward(layers: Sequence[Dense], trace: Trace, grad_output: Tensor) -> None:
-    """Write d loss/d parameter into ``.grad`` given d loss/d action [B, action_dim]."""
+def actor_gradients(layers: Sequence[Dense], trace: Trace, grad_output: Tensor) -> list[Dense]:
+    """d loss/d (weight, bias) of every layer given d loss/d action [B, action_dim] and the
+    trace of :func:`actor_forward`."""
     action = trace.output
     grad = grad_output * (1.0 - action * action)  # through tanh
+    grads: list[Dense] = []
     for i in reversed(range(len(layers))):
-        weight, bias = layers[i]
-        assert weight.grad is not None and bias.grad is not None
+        weight = layers[i][0]
         layer_input = trace.inputs[i]
-        torch.sum(grad, dim=0, out=bias.grad)
+        grad_bias = torch.sum(grad, dim=0)
         if i in trace.low_weights:
             grad_low = grad.to(LOW)
-            weight.grad.copy_(torch.mm(grad_low.t(), trace.low_inputs[i]))
+            grad_weight = torch.mm(grad_low.t(), trace.low_inputs[i]).float()
             if i:
                 grad = torch.mm(grad_low, trace.low_weights[i]).float()
         else:
-            torch.mm(grad.t(), layer_input, out=weight.grad)
+            grad_weight = torch.matmul(grad.t(), layer_input)
             if i:
-                grad = torch.mm(grad, weight)
+                grad = torch.matmul(grad, weight)
         if i:
             grad = torch.ops.aten.threshold_backward(grad, layer_input, 0.0)
-
-
-def allocate_gradients(parameters: Sequence[Tensor]) -> None:
-    """Give every parameter a zero ``.grad`` buffer once; the backward passes overwrite it."""
-    for parameter in parameters:
-        if parameter.grad is None:
-            parameter.grad = torch.zeros_like(parameter)
+        grads.append((grad_weight, grad_bias))
+    return grads[::-1]

@@ -2,35 +2,123 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from robotkit.agents.base import Agent, adam, frozen_copy, gaussian_explore, polyak_update
+from robotkit.agents.adam import AdamSettings, AdamTensors, adam_step, adam_tensors
+from robotkit.agents.base import Agent, frozen_copy, gaussian_explore
 from robotkit.agents.mlp_grad import (
+    Dense,
     TwinQCritic,
-    actor_backward,
     actor_forward,
-    allocate_gradients,
+    actor_gradients,
     linear_layers,
     q_input_gradient,
-    twin_backward,
     twin_forward,
+    twin_gradients,
 )
 from robotkit.agents.policy import TorchPolicy
 from robotkit.train.config import TrainConfig
 from robotkit.train.replay import Batch
 
 
+class TD3Tensors(NamedTuple):
+    """Every tensor one TD3 update reads or writes (the modules' own parameters)."""
+
+    actor: list[Dense]
+    critic: list[Dense]
+    target_actor: list[Dense]
+    target_critic: list[Dense]
+    actor_adam: AdamTensors
+    critic_adam: AdamTensors
+
+
+def _param_order(layers: list[Dense], params: list[Tensor]) -> list[int]:
+    """For each of ``params`` (an optimiser's order), its index among ``layers``' tensors
+    flattened as (weight, bias, weight, bias, ...)."""
+    flat = [tensor for layer in layers for tensor in layer]
+    return [next(i for i, t in enumerate(flat) if t is p) for p in params]
+
+
+@dataclass(frozen=True)
+class TD3Steps:
+    """TD3's two update steps as functions of :class:`TD3Tensors` and a batch: the code that
+    ``torch.compile`` compiles with ``TrainConfig.compile_update``, and that runs eagerly otherwise.
+    Everything here is fixed for a run (Python constants to the compiler)."""
+
+    gamma: float
+    tau: float
+    policy_noise: float
+    noise_clip: float
+    low_precision: bool
+    feature_dim: int
+    actor_adam: AdamSettings
+    critic_adam: AdamSettings
+    actor_order: tuple[int, ...]
+    critic_order: tuple[int, ...]
+
+    def td_target(self, t: TD3Tensors, batch: Batch, noise: Tensor) -> Tensor:
+        """y [B, 1]: reward plus the discounted smaller target Q of the smoothed next action
+        (``noise`` ~ N(0, 1) [B, action_dim], scaled and clipped here)."""
+        smoothing = (noise * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+        low = self.low_precision
+        next_actions = actor_forward(t.target_actor, batch.next_features, low).output
+        next_actions = (next_actions + smoothing).clamp(-1.0, 1.0)
+        next_inputs = torch.cat((batch.next_features, next_actions), dim=1)
+        next_q = twin_forward(t.target_critic, next_inputs, low).output
+        smaller = torch.min(next_q[0], next_q[1])
+        return torch.addcmul(batch.rewards, 1.0 - batch.dones, smaller, value=self.gamma)
+
+    def critic_step(self, t: TD3Tensors, batch: Batch, noise: Tensor) -> Tensor:
+        """One Adam step of both critics on Σ_k mean (Q_k(s, a) − y)²; returns that loss."""
+        target = self.td_target(t, batch, noise)
+        inputs = torch.cat((batch.features, batch.actions), dim=1)
+        trace = twin_forward(t.critic, inputs, self.low_precision)
+        error = trace.output - target  # [2, B, 1]
+        # loss = Σ_k mean_b error²; d loss/d q = 2·error/B
+        grads = twin_gradients(t.critic, trace, error * (2.0 / error.shape[1]))
+        adam_step(t.critic_adam, _ordered(grads, self.critic_order), self.critic_adam)
+        return error.pow(2).mean() * error.shape[0]
+
+    def actor_step(self, t: TD3Tensors, batch: Batch) -> Tensor:
+        """One Adam step of the actor on −mean Q_1(s, π(s)), then Polyak averaging of every
+        target; returns the actor loss."""
+        trace = actor_forward(t.actor, batch.features, self.low_precision)
+        inputs = torch.cat((batch.features, trace.output), dim=1)
+        q, grad_actions = q_input_gradient(
+            t.critic,
+            inputs,
+            -1.0 / inputs.shape[0],  # loss = −mean Q_1
+            0,
+            self.low_precision,
+            first_column=self.feature_dim,
+        )
+        grads = actor_gradients(t.actor, trace, grad_actions)
+        adam_step(t.actor_adam, _ordered(grads, self.actor_order), self.actor_adam)
+        online = [x for layer in (*t.actor, *t.critic) for x in layer]
+        targets = [x for layer in (*t.target_actor, *t.target_critic) for x in layer]
+        torch._foreach_lerp_(targets, online, self.tau)
+        return -q.mean()
+
+
+def _ordered(grads: list[Dense], order: tuple[int, ...]) -> list[Tensor]:
+    flat = [grad for layer in grads for grad in layer]
+    return [flat[i] for i in order]
+
+
 class TD3(Agent):
     """Twin critics, delayed actor and target updates, target policy smoothing.
 
     The gradients are written out by hand (:mod:`robotkit.agents.mlp_grad`) instead of
-    taken by autograd, and both critics are one :class:`TwinQCritic`: fewer operations per
-    update (p50 5.4 ms against 5.9 ms with autograd on the benchmark machine; the matrix
-    products are most of what is left). The update rule is Fujimoto's, line for line:
+    taken by autograd, both critics are one :class:`TwinQCritic`, and Adam is a function of
+    tensors (:mod:`robotkit.agents.adam`): an update is a plain function of tensors
+    (:class:`TD3Steps`), which ``TrainConfig.compile_update`` hands to ``torch.compile`` to fuse
+    its elementwise work into a few loops. The update rule is Fujimoto's, line for line:
 
     - critic: y = r + γ(1 − done)·min_k Q'_k(s', clip(π'(s') + clip(ε, ±c), ±1)),
       ε ~ N(0, σ²); loss Σ_k mean (Q_k(s, a) − y)²;
@@ -44,21 +132,13 @@ class TD3(Agent):
         super().__init__(config, policy, rng)
         feature_dim, action_dim = policy.encoder.feature_dim, policy.action_dim
         assert config.learning_rate is not None
-        self.feature_dim = feature_dim
-        self.low_precision = config.matmul_precision == "bfloat16"
         self.actor = policy.actor
         self.critic = TwinQCritic(feature_dim, action_dim, config.hidden)
         self.target_actor = frozen_copy(self.actor)
         self.target_critic = frozen_copy(self.critic)
-        self.actor_layers = linear_layers(self.actor)
-        self.target_actor_layers = linear_layers(self.target_actor)
-        self.actor_params = list(self.actor.parameters())
-        self.critic_params = list(self.critic.parameters())
-        allocate_gradients([*self.actor_params, *self.critic_params])
-        self.online = [*self.actor_params, *self.critic_params]
-        self.targets = [*self.target_actor.parameters(), *self.target_critic.parameters()]
-        self.actor_optimizer = adam(self.actor_params, config.learning_rate)
-        self.critic_optimizer = adam(self.critic_params, config.learning_rate)
+        # plain torch Adams: they hold the state (and its checkpoint format); adam_step steps
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), config.learning_rate)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), config.learning_rate)
         self.parts = {
             "actor": self.actor,
             "critic": self.critic,
@@ -67,52 +147,50 @@ class TD3(Agent):
             "actor_optimizer": self.actor_optimizer,
             "critic_optimizer": self.critic_optimizer,
         }
+        actor_layers = linear_layers(self.actor)
+        clip = config.grad_clip or 0.0
+        self.steps = TD3Steps(
+            gamma=config.gamma,
+            tau=config.tau,
+            policy_noise=config.policy_noise,
+            noise_clip=config.noise_clip,
+            low_precision=config.matmul_precision == "bfloat16",
+            feature_dim=feature_dim,
+            actor_adam=AdamSettings.of(self.actor_optimizer, clip),
+            critic_adam=AdamSettings.of(self.critic_optimizer, clip),
+            actor_order=tuple(_param_order(actor_layers, list(self.actor.parameters()))),
+            critic_order=tuple(_param_order(self.critic.layers, list(self.critic.parameters()))),
+        )
+        self.tensors = self._gather_tensors()
+        self._critic_step: Callable[[TD3Tensors, Batch, Tensor], Tensor] = self.steps.critic_step
+        self._actor_step: Callable[[TD3Tensors, Batch], Tensor] = self.steps.actor_step
+        if config.compile_update:
+            self._critic_step = compiled(self.steps.critic_step)
+            self._actor_step = compiled(self.steps.actor_step)
+
+    def _gather_tensors(self) -> TD3Tensors:
+        def detached(layers: list[Dense]) -> list[Dense]:
+            return [(weight.detach(), bias.detach()) for weight, bias in layers]
+
+        return TD3Tensors(
+            actor=detached(linear_layers(self.actor)),
+            critic=detached(self.critic.layers),
+            target_actor=detached(linear_layers(self.target_actor)),
+            target_critic=detached(self.target_critic.layers),
+            actor_adam=adam_tensors(self.actor_optimizer),
+            critic_adam=adam_tensors(self.critic_optimizer),
+        )
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
         return gaussian_explore(self.policy, feature, self.config.exploration_noise, self.rng)
 
     def update(self, batch: Batch, step: int) -> None:
         with torch.no_grad():
-            self._critic_step(batch)
+            noise = torch.randn_like(batch.actions)
+            self._log(0, self._critic_step(self.tensors, batch, noise))
             self.updates += 1
             if self.updates % self.config.policy_delay == 0:
-                self._actor_step(batch)
-                polyak_update(self.online, self.targets, self.config.tau)
-
-    def td_target(self, batch: Batch) -> Tensor:
-        """y [B, 1]: reward plus the discounted smaller target Q of the smoothed next action."""
-        c = self.config
-        noise = (
-            torch.randn_like(batch.actions).mul_(c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
-        )
-        low = self.low_precision
-        next_actions = actor_forward(self.target_actor_layers, batch.next_features, low).output
-        next_actions = next_actions.add_(noise).clamp_(-1.0, 1.0)
-        next_inputs = torch.cat((batch.next_features, next_actions), dim=1)
-        next_q = twin_forward(self.target_critic, next_inputs, low).output
-        smaller = torch.min(next_q[0], next_q[1])
-        return torch.addcmul(batch.rewards, 1.0 - batch.dones, smaller, value=c.gamma)
-
-    def _critic_step(self, batch: Batch) -> None:
-        target = self.td_target(batch)
-        inputs = torch.cat((batch.features, batch.actions), dim=1)
-        trace = twin_forward(self.critic, inputs, self.low_precision)
-        error = trace.output - target  # [2, B, 1]
-        # loss = Σ_k mean_b error²; d loss/d q = 2·error/B
-        twin_backward(self.critic, trace, error * (2.0 / error.shape[1]))
-        self._apply_gradients(self.critic_optimizer, self.critic_params)
-        self._log(0, error.pow(2).mean() * error.shape[0])
-
-    def _actor_step(self, batch: Batch) -> None:
-        trace = actor_forward(self.actor_layers, batch.features, self.low_precision)
-        inputs = torch.cat((batch.features, trace.output), dim=1)
-        grad_q = -1.0 / inputs.shape[0]  # loss = −mean Q_1
-        q, grad_actions = q_input_gradient(
-            self.critic, inputs, grad_q, 0, self.low_precision, first_column=self.feature_dim
-        )
-        actor_backward(self.actor_layers, trace, grad_actions)
-        self._apply_gradients(self.actor_optimizer, self.actor_params)
-        self._log(1, -q.mean())
+                self._log(1, self._actor_step(self.tensors, batch))
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if "qf1" in state and "critic" not in state:
@@ -122,3 +200,32 @@ class TD3(Agent):
                 "start a new run (its policy still loads, exports and runs)"
             )
         super().load_state_dict(state)
+        self.tensors = self._gather_tensors()  # loading replaced the optimisers' state
+
+
+class UpdateCompileError(RuntimeError):
+    """``torch.compile`` could not compile the update (``TrainConfig.compile_update``)."""
+
+
+def compiled(step: Callable[..., Tensor]) -> Callable[..., Tensor]:
+    """``step`` compiled by ``torch.compile`` (inductor: one graph, static shapes), with a
+    clear error where it cannot compile (inductor needs a C++ compiler)."""
+    graph = torch.compile(step, fullgraph=True, dynamic=False)
+    first_call = [True]
+
+    def run(*args: Any) -> Tensor:
+        if not first_call[0]:
+            return graph(*args)
+        try:
+            result = graph(*args)
+        except Exception as error:
+            cause = type(error.__cause__ or error).__name__
+            raise UpdateCompileError(
+                f"--compile: torch.compile could not compile the TD3 update ({cause}); it needs "
+                "a working C++ compiler (g++ or clang, or set CXX): train without --compile, "
+                "or set TORCHDYNAMO_VERBOSE=1 to see the compiler's output"
+            ) from error
+        first_call[0] = False
+        return result
+
+    return run

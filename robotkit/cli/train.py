@@ -145,6 +145,13 @@ _SHAPING = {
     help="TD3 family: hidden layers' products in bfloat16 (fast on AMX/AVX512-BF16) [float32].",
 )
 @click.option(
+    "--compile",
+    "compile_update",
+    is_flag=True,
+    help="TD3 family: compile each update with torch.compile (faster after a 20-60 s "
+    "compile; needs a C++ compiler; may change on --resume).",
+)
+@click.option(
     "--seed-replay",
     type=click.Path(file_okay=False, exists=True),
     default=None,
@@ -167,11 +174,13 @@ def train(
     resume: bool,
     device: str | None,
     discrete: bool,
+    compile_update: bool,
     quiet: bool,
     **options: Any,
 ) -> None:
     """Train ALGO on ROBOT (its MuJoCo twin unless --device names hardware)."""
     _need_torch()
+    from robotkit.agents.td3 import UpdateCompileError
     from robotkit.devices import DeviceError
     from robotkit.train.config import TrainConfig
     from robotkit.train.loop import Progress, TrainingStopped
@@ -205,7 +214,10 @@ def train(
                     f"{run_dir} is a {stored.robot} {stored.algo} run, not {robot} {algo}"
                 )
             config = dataclasses.replace(
-                stored, steps=steps or stored.steps, device=device or stored.device
+                stored,
+                steps=steps or stored.steps,
+                device=device or stored.device,
+                compile_update=compile_update,
             )
         else:
             algo = algo or "r-td3"
@@ -222,6 +234,7 @@ def train(
                 algo=algo,
                 seed=seed if seed is not None else 0,
                 device=device or "twin",
+                compile_update=compile_update,
                 **fields,
             )
             config.resolved()  # a bad value is reported before anything is announced
@@ -244,6 +257,11 @@ def train(
             click.echo(
                 f"{'resuming' if resume else 'training'} {robot} {algo} in {run_dir}", err=True
             )
+            if compile_update:
+                click.echo(
+                    "--compile: the first updates compile (20-60 s; cached for later runs)",
+                    err=True,
+                )
         result = run_training(config, run_dir, resume=resume, progress=None if quiet else show)
     except TrainingStopped as stopped:
         end_line()
@@ -251,7 +269,7 @@ def train(
             f"{stopped}; resume with: robotkit train {robot} --algo {algo} "
             f"--run-dir {stopped.run_dir} --resume"
         ) from stopped
-    except (ValueError, OSError, DeviceError) as error:
+    except (ValueError, OSError, DeviceError, UpdateCompileError) as error:
         end_line()
         raise click.ClickException(str(error).splitlines()[0]) from error
     except ImportError as error:  # a device transport that is not installed

@@ -120,6 +120,11 @@ class TrainConfig:
     """TD3 family: ``bfloat16`` runs the hidden-to-hidden matrix products of actor and critics
     in bfloat16 with float32 accumulation (several times faster on CPUs with AVX512-BF16 or
     AMX; ``robotkit.agents.mlp_grad``); everything else stays float32."""
+    compile_update: bool = False
+    """TD3 family: compile each update with ``torch.compile`` (inductor), which fuses its
+    elementwise work and Adam into a few loops: faster steps after a compile of ~20-60 s
+    (cached on disk for later runs). Needs a C++ compiler. Does not shape the run: a resume
+    may switch it."""
     seed_replay: str | None = None
     """A run directory whose replay seeds this run's (its encoder is adopted too)."""
     learner: str = "auto"
@@ -189,6 +194,11 @@ class TrainConfig:
             raise ValueError(
                 f"matmul-precision {self.matmul_precision} is implemented for the TD3 family "
                 f"(td3, r-td3, ra-td3, stack-td3), not {self.algo}"
+            )
+        if self.compile_update and get_algo(self.algo).family != "td3":
+            raise ValueError(
+                "--compile is implemented for the TD3 family (td3, r-td3, ra-td3, stack-td3), "
+                f"not {self.algo}"
             )
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")

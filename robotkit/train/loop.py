@@ -122,7 +122,7 @@ def evaluate(
 
 def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[TrainConfig, RunDir]:
     """The resolved config and its run directory: a new one, or the one being resumed
-    (whose stored config wins, except ``steps`` and ``device``)."""
+    (whose stored config wins, except ``steps``, ``device`` and ``compile_update``)."""
     if not resume:
         resolved = config.resolved()
         get_robot(resolved.robot)
@@ -132,7 +132,12 @@ def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[Tr
     run.check_matches(config.robot, config.algo)
     if run.latest_checkpoint() is None:
         raise ValueError(f"{run_dir} has no checkpoint yet; start it again without --resume")
-    resolved = dataclasses.replace(run.config, steps=config.steps, device=config.device)
+    resolved = dataclasses.replace(
+        run.config,
+        steps=config.steps,
+        device=config.device,
+        compile_update=config.compile_update,
+    )
     resolved.validate()
     run.write_config(resolved)
     return resolved, run

@@ -1,0 +1,101 @@
+"""Adam as a function of tensors, over the state of a ``torch.optim.Adam``.
+
+TD3's gradients are hand-written (:mod:`robotkit.agents.mlp_grad`) and never land in
+``.grad``; :func:`adam_step` applies them with ``torch._foreach_*`` operations, which run
+eagerly in a dozen calls or fuse into one loop when ``torch.compile`` compiles the update.
+The state tensors are those of a ``torch.optim.Adam`` over the same parameters, so
+checkpoints keep torch's format (and old ones load). The arithmetic is torch's Adam
+(``amsgrad=False``, no weight decay), and the gradients are first clipped to a total norm
+as ``torch.nn.utils.clip_grad_norm_`` does. ``tests/test_adam.py`` checks both against torch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+class AdamTensors(NamedTuple):
+    """The parameters (detached aliases: updating them updates the module) and Adam's state,
+    in the optimiser's parameter order."""
+
+    params: list[Tensor]
+    exp_avgs: list[Tensor]
+    exp_avg_sqs: list[Tensor]
+    step: Tensor
+    """The step count: one 0-d tensor that every parameter's state holds (all of a group's
+    parameters step together), so a compiled step updates one count, not one per tensor."""
+
+
+@dataclass(frozen=True)
+class AdamSettings:
+    """Adam's hyperparameters and the gradient clip (0: no clipping)."""
+
+    lr: float
+    beta1: float
+    beta2: float
+    eps: float
+    max_grad_norm: float
+
+    @classmethod
+    def of(cls, optimizer: torch.optim.Adam, max_grad_norm: float) -> AdamSettings:
+        group = optimizer.param_groups[0]
+        if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
+            raise ValueError("adam_step implements Adam without weight decay, amsgrad or maximize")
+        beta1, beta2 = group["betas"]
+        return cls(float(group["lr"]), beta1, beta2, group["eps"], max_grad_norm)
+
+
+def adam_tensors(optimizer: torch.optim.Adam) -> AdamTensors:
+    """The tensors :func:`adam_step` updates, with the state initialised as torch's Adam
+    does at its first step where it is missing. Call again after ``load_state_dict``: loading
+    replaces the state tensors."""
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for param in params:
+        state = optimizer.state[param]
+        if not state:
+            state["step"] = torch.tensor(0.0)
+            state["exp_avg"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+            state["exp_avg_sq"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+    states = [optimizer.state[p] for p in params]
+    step = states[0]["step"]
+    if any(float(s["step"]) != float(step) for s in states):
+        raise ValueError("adam_tensors needs every parameter at the same Adam step")
+    for state in states:
+        state["step"] = step
+    return AdamTensors(
+        params=[p.detach() for p in params],
+        exp_avgs=[s["exp_avg"] for s in states],
+        exp_avg_sqs=[s["exp_avg_sq"] for s in states],
+        step=step,
+    )
+
+
+def clip_total_norm_(grads: Sequence[Tensor], max_norm: float) -> None:
+    """Scale ``grads`` in place so that their joint 2-norm is at most ``max_norm``."""
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(list(grads))))
+    scale = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+    torch._foreach_mul_(list(grads), scale)
+
+
+def adam_step(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -> None:
+    """One Adam step of every parameter in ``state`` given its gradient (``grads`` in the
+    same order; clipped in place first when ``settings.max_grad_norm``)."""
+    if settings.max_grad_norm:
+        clip_total_norm_(grads, settings.max_grad_norm)
+    state.step.add_(1.0)
+    step = state.step
+    torch._foreach_lerp_(state.exp_avgs, grads, 1.0 - settings.beta1)
+    torch._foreach_mul_(state.exp_avg_sqs, settings.beta2)
+    torch._foreach_addcmul_(state.exp_avg_sqs, grads, grads, 1.0 - settings.beta2)
+    bias_correction1 = 1.0 - torch.pow(settings.beta1, step)
+    bias_correction2_sqrt = torch.sqrt(1.0 - torch.pow(settings.beta2, step))
+    denominators = torch._foreach_div(torch._foreach_sqrt(state.exp_avg_sqs), bias_correction2_sqrt)
+    torch._foreach_add_(denominators, settings.eps)
+    updates = torch._foreach_div(state.exp_avgs, denominators)
+    torch._foreach_mul_(updates, -settings.lr / bias_correction1)
+    torch._foreach_add_(state.params, updates)

@@ -1,0 +1,127 @@
+"""``--compile``: the TD3 update compiled by torch.compile equals the eager one."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from click.testing import CliRunner  # noqa: E402
+
+from robotkit.agents.policy import build_policy  # noqa: E402
+from robotkit.agents.td3 import TD3  # noqa: E402
+from robotkit.cli import main  # noqa: E402
+from robotkit.train.config import TrainConfig  # noqa: E402
+from robotkit.train.loop import make_agent  # noqa: E402
+from robotkit.train.replay import Batch  # noqa: E402
+from robotkit.train.rundir import RunDir  # noqa: E402
+
+ROWS = 64
+
+
+def _agent(algo: str, precision: str, compile_update: bool, hidden: tuple[int, ...]) -> TD3:
+    config = TrainConfig(
+        algo=algo, hidden=hidden, matmul_precision=precision, compile_update=compile_update
+    ).resolved()
+    torch.manual_seed(0)
+    agent = make_agent(config, build_policy(config), np.random.default_rng(0))
+    assert isinstance(agent, TD3)
+    return agent
+
+
+def _batches(feature_dim: int, count: int) -> list[Batch]:
+    generator = torch.Generator().manual_seed(7)
+    batches = []
+    for _ in range(count):
+        features = torch.randn(ROWS, feature_dim, generator=generator)
+        actions = torch.rand(ROWS, 1, generator=generator) * 2 - 1
+        rewards = torch.randn(ROWS, 1, generator=generator)
+        dones = (torch.rand(ROWS, 1, generator=generator) < 0.1).float()
+        next_features = torch.randn(ROWS, feature_dim, generator=generator)
+        batches.append(Batch(features, actions, rewards, next_features, dones))
+    return batches
+
+
+def _state(agent: TD3) -> list[torch.Tensor]:
+    tensors = [
+        p.detach().clone() for part in ("actor", "critic") for p in agent.parts[part].parameters()
+    ]
+    tensors += [p.detach().clone() for p in agent.target_critic.parameters()]
+    tensors += [s.clone() for s in agent.tensors.critic_adam.exp_avg_sqs]
+    return tensors
+
+
+@pytest.mark.parametrize(
+    ("algo", "precision"),
+    [("td3", "float32"), ("r-td3", "bfloat16")],  # r-td3 bf16: a low-precision first layer too
+)
+def test_the_compiled_update_equals_the_eager_one(algo: str, precision: str) -> None:
+    eager = _agent(algo, precision, False, (64, 64))
+    compiled = _agent(algo, precision, True, (64, 64))
+    start = _state(eager)
+    assert all(torch.equal(a, b) for a, b in zip(start, _state(compiled), strict=True))
+    batches = _batches(eager.policy.encoder.feature_dim, 6)  # three actor steps
+    losses = []
+    for agent in (eager, compiled):
+        torch.manual_seed(3)  # the target-smoothing noise
+        for step, batch in enumerate(batches):
+            agent.update(batch, step)
+        losses.append(agent.pop_losses())
+    for mine, theirs in zip(_state(compiled), _state(eager), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-4, atol=1e-5)
+    assert losses[0] == pytest.approx(losses[1], rel=1e-4)
+    assert not any(torch.equal(a, b) for a, b in zip(start, _state(eager), strict=True))
+    assert float(compiled.tensors.critic_adam.step) == 6.0
+    assert float(compiled.tensors.actor_adam.step) == 3.0
+
+
+def test_compiling_without_a_compiler_gives_a_one_line_error(tmp_path: Path) -> None:
+    """In a fresh process (inductor caches what it finds) with no C++ compiler to find."""
+    env = {**os.environ, "CXX": "/nonexistent/c++"}
+    env["TORCHINDUCTOR_CACHE_DIR"] = str(tmp_path / "inductor")  # nothing compiled before
+    args = [sys.executable, "-m", "robotkit", "train", "pendulum", "--algo", "td3", "--compile"]
+    args += ["--steps", "100", "--warmup-steps", "40", "--batch-size", "32", "--hidden", "32,32"]
+    args += ["--checkpoint-interval", "20", "--run-dir", str(tmp_path / "run"), "--quiet"]
+    result = subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
+    assert result.returncode == 1, result.stderr
+    message = result.stderr.strip()
+    assert message.startswith("Error: --compile: torch.compile could not compile"), message
+    assert "needs a working C++ compiler" in message
+    assert len(message.splitlines()) == 1 and "Traceback" not in message
+    # what was recorded before the first update (at step 40) stays, and resumes uncompiled
+    assert RunDir.open(tmp_path / "run").checkpoint_path().name == "step_000000020"
+    resume = [sys.executable, "-m", "robotkit", "train", "pendulum", "--resume", "--quiet"]
+    resume += ["--run-dir", str(tmp_path / "run")]
+    resumed = subprocess.run(resume, capture_output=True, text=True, env=env, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert RunDir.open(tmp_path / "run").checkpoint_path().name == "step_000000100"
+
+
+def test_train_cli_compile(tmp_path: Path) -> None:
+    args = ["train", "pendulum", "--algo", "td3", "--steps", "120", "--warmup-steps", "60"]
+    args += ["--batch-size", str(ROWS), "--hidden", "64,64", "--eval-interval", "60"]
+    args += ["--eval-episodes", "1", "--checkpoint-interval", "60"]
+    run_dir = ["--run-dir", str(tmp_path / "run")]
+    result = CliRunner().invoke(main, [*args, *run_dir, "--compile"])
+    assert result.exit_code == 0, result.output
+    assert "--compile: the first updates compile" in result.output
+    run = RunDir.open(tmp_path / "run")
+    assert run.config.compile_update
+    # compiling does not shape the run: a resume may switch it off
+    more = ["train", "pendulum", "--steps", "180", *run_dir, "--resume", "--quiet"]
+    resumed = CliRunner().invoke(main, more)
+    assert resumed.exit_code == 0, resumed.output
+    assert not RunDir.open(tmp_path / "run").config.compile_update
+    refused = CliRunner().invoke(
+        main, ["train", "pendulum", "--algo", "sac", "--compile", "--run-dir", str(tmp_path / "s")]
+    )
+    assert refused.exit_code != 0
+    assert "implemented for the TD3 family" in refused.output
+    assert len(refused.output.strip().splitlines()) == 1
+    assert not (tmp_path / "s").exists()
