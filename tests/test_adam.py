@@ -8,6 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from robotkit.agents import adam  # noqa: E402
 from robotkit.agents.adam import AdamSettings, adam_step, adam_tensors  # noqa: E402
 
 
@@ -22,7 +23,14 @@ def _grads(step: int) -> list[torch.Tensor]:
 
 
 @pytest.mark.parametrize("max_grad_norm", [0.0, 0.1])
-def test_adam_step_equals_torch_adam(max_grad_norm: float) -> None:
+@pytest.mark.parametrize("kernel", ["fused", "foreach"])  # eager; foreach is what compiles
+def test_adam_step_equals_torch_adam(
+    max_grad_norm: float, kernel: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    if kernel == "foreach":
+        monkeypatch.setattr(adam, "_FUSED", None)
+    elif adam._FUSED is None:
+        pytest.skip("this torch has no fused Adam kernel")
     theirs = [torch.nn.Parameter(p) for p in _params(0)]
     mine = [torch.nn.Parameter(p) for p in _params(0)]
     reference = torch.optim.Adam(theirs, lr=1e-2)

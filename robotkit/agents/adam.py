@@ -84,10 +84,38 @@ def clip_total_norm_(grads: Sequence[Tensor], max_norm: float) -> None:
 
 def adam_step(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -> None:
     """One Adam step of every parameter in ``state`` given its gradient (``grads`` in the
-    same order; clipped in place first when ``settings.max_grad_norm``)."""
+    same order; clipped in place first when ``settings.max_grad_norm``). Eagerly torch's
+    fused CPU kernel (the one ``torch.optim.Adam(fused=True)`` calls: one pass over each
+    tensor) where this torch has it; the ``_foreach`` form otherwise and when compiled."""
     if settings.max_grad_norm:
         clip_total_norm_(grads, settings.max_grad_norm)
     state.step.add_(1.0)
+    if _FUSED is not None and not torch.compiler.is_compiling():
+        _FUSED(
+            state.params,
+            grads,
+            state.exp_avgs,
+            state.exp_avg_sqs,
+            [],
+            [state.step] * len(grads),  # the kernel reads the count, it does not add to it
+            lr=settings.lr,
+            beta1=settings.beta1,
+            beta2=settings.beta2,
+            weight_decay=0.0,
+            eps=settings.eps,
+            amsgrad=False,
+            maximize=False,
+        )
+        return
+    _foreach_adam(state, grads, settings)
+
+
+_FUSED = getattr(torch, "_fused_adam_", None)
+"""torch's fused Adam kernel (a private op; present on CPU since torch 2.4)."""
+
+
+def _foreach_adam(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -> None:
+    """Adam's arithmetic in ``_foreach`` operations (the step count already advanced)."""
     step = state.step
     torch._foreach_lerp_(state.exp_avgs, grads, 1.0 - settings.beta1)
     torch._foreach_mul_(state.exp_avg_sqs, settings.beta2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -60,8 +61,10 @@ class Agent:
         self.rng = rng
         self.updates = 0
         self.parts: dict[str, Any] = {}
-        self._loss_sums = torch.zeros(len(self.loss_names))
-        self._loss_counts = torch.zeros(len(self.loss_names))
+        # one 0-d tensor per loss: adding into it is one small kernel (indexing a vector of
+        # sums in place costs several), and the counts are plain ints
+        self._loss_sums = [torch.zeros(()) for _ in self.loss_names]
+        self._loss_counts = [0 for _ in self.loss_names]
 
     # -- what a subclass writes ---------------------------------------------------------------
 
@@ -93,15 +96,19 @@ class Agent:
         optimizer.step()
 
     def _log(self, index: int, loss: Tensor) -> None:
-        self._loss_sums[index] += loss.detach()
+        self._loss_sums[index].add_(loss.detach())
         self._loss_counts[index] += 1
 
     def pop_losses(self) -> dict[str, float]:
         """Mean of each loss since the last call (NaN where none was computed)."""
-        means = (self._loss_sums / self._loss_counts).tolist()
-        self._loss_sums.zero_()
-        self._loss_counts.zero_()
-        return dict(zip(self.loss_names, means, strict=True))
+        means = {}
+        for name, total, count in zip(
+            self.loss_names, self._loss_sums, self._loss_counts, strict=True
+        ):
+            means[name] = float(total) / count if count else math.nan
+            total.zero_()
+        self._loss_counts = [0 for _ in self.loss_names]
+        return means
 
     def state_dict(self) -> dict[str, Any]:
         state = {name: part.state_dict() for name, part in self.parts.items()}
@@ -117,9 +124,14 @@ class Agent:
 def gaussian_explore(
     policy: TorchPolicy, feature: Tensor, noise: float, rng: np.random.Generator
 ) -> np.ndarray:
-    """π(feature) plus N(0, noise²) per dimension, clipped to [-1, 1] (TD3, DDPG)."""
+    """π(feature) plus N(0, noise²) per dimension, clipped to [-1, 1] (DDPG)."""
     with torch.no_grad():
         action = policy.actor(feature)[0].numpy()
+    return add_exploration_noise(action, noise, rng)
+
+
+def add_exploration_noise(action: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """``action`` plus N(0, noise²) per dimension, clipped to [-1, 1]."""
     action = action + rng.normal(0.0, noise, size=action.shape).astype(np.float32)
     clipped: np.ndarray = np.clip(action, -1.0, 1.0)
     return clipped

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from functools import partial
+from typing import Any, Generic, NamedTuple, TypeVar
 
 import numpy as np
 import torch
 from torch import Tensor
+from torch.utils._pytree import tree_leaves, tree_structure, tree_unflatten
 
 from robotkit.agents.adam import AdamSettings, AdamTensors, adam_step, adam_tensors
-from robotkit.agents.base import Agent, frozen_copy, gaussian_explore
+from robotkit.agents.base import Agent, add_exploration_noise, frozen_copy
 from robotkit.agents.mlp_grad import (
     Dense,
     TwinQCritic,
@@ -25,6 +28,8 @@ from robotkit.agents.mlp_grad import (
 from robotkit.agents.policy import TorchPolicy
 from robotkit.train.config import TrainConfig
 from robotkit.train.replay import Batch
+
+T = TypeVar("T")
 
 
 class TD3Tensors(NamedTuple):
@@ -105,6 +110,12 @@ class TD3Steps:
         torch._foreach_lerp_(targets, online, self.tau)
         return -q.mean()
 
+    def critic_and_actor_step(
+        self, t: TD3Tensors, batch: Batch, noise: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """:meth:`critic_step`, then :meth:`actor_step` (on the updated critic)."""
+        return self.critic_step(t, batch, noise), self.actor_step(t, batch)
+
 
 def _ordered(grads: list[Dense], order: tuple[int, ...]) -> list[Tensor]:
     flat = [grad for layer in grads for grad in layer]
@@ -162,11 +173,27 @@ class TD3(Agent):
             critic_order=tuple(_param_order(self.critic.layers, list(self.critic.parameters()))),
         )
         self.tensors = self._gather_tensors()
-        self._critic_step: Callable[[TD3Tensors, Batch, Tensor], Tensor] = self.steps.critic_step
-        self._actor_step: Callable[[TD3Tensors, Batch], Tensor] = self.steps.actor_step
-        if config.compile_update:
-            self._critic_step = compiled(self.steps.critic_step)
-            self._actor_step = compiled(self.steps.actor_step)
+        self._critic_step: Callable[[Batch, Tensor], Tensor] = partial(
+            self.steps.critic_step, self.tensors
+        )
+        self._both_steps: Callable[[Batch, Tensor], tuple[Tensor, Tensor]] = partial(
+            self.steps.critic_and_actor_step, self.tensors
+        )
+        self._bind_steps()
+
+    def _bind_steps(self) -> None:
+        """Point the update at the current :attr:`tensors`, eagerly or compiled."""
+        if not self.config.compile_update:
+            self._critic_step = partial(self.steps.critic_step, self.tensors)
+            self._both_steps = partial(self.steps.critic_and_actor_step, self.tensors)
+            return
+        if not isinstance(self._critic_step, CompiledStep):
+            self._critic_step = CompiledStep(self.steps.critic_step, self.tensors)
+            self._both_steps = CompiledStep(self.steps.critic_and_actor_step, self.tensors)
+        else:
+            assert isinstance(self._both_steps, CompiledStep)
+            self._critic_step.use(self.tensors)
+            self._both_steps.use(self.tensors)
 
     def _gather_tensors(self) -> TD3Tensors:
         def detached(layers: list[Dense]) -> list[Dense]:
@@ -182,15 +209,22 @@ class TD3(Agent):
         )
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
-        return gaussian_explore(self.policy, feature, self.config.exploration_noise, self.rng)
+        """π(feature) plus N(0, σ²), clipped to [-1, 1]; π through the actor's own tensors
+        (:func:`actor_forward`, the module's forward without its per-call machinery)."""
+        with torch.no_grad():
+            action = actor_forward(self.tensors.actor, feature).output[0].numpy()
+        return add_exploration_noise(action, self.config.exploration_noise, self.rng)
 
     def update(self, batch: Batch, step: int) -> None:
         with torch.no_grad():
             noise = torch.randn_like(batch.actions)
-            self._log(0, self._critic_step(self.tensors, batch, noise))
             self.updates += 1
-            if self.updates % self.config.policy_delay == 0:
-                self._log(1, self._actor_step(self.tensors, batch))
+            if self.updates % self.config.policy_delay:
+                self._log(0, self._critic_step(batch, noise))
+            else:  # the delayed actor step too: one call (one compiled graph)
+                critic_loss, actor_loss = self._both_steps(batch, noise)
+                self._log(0, critic_loss)
+                self._log(1, actor_loss)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if "qf1" in state and "critic" not in state:
@@ -201,23 +235,67 @@ class TD3(Agent):
             )
         super().load_state_dict(state)
         self.tensors = self._gather_tensors()  # loading replaced the optimisers' state
+        self._bind_steps()
 
 
 class UpdateCompileError(RuntimeError):
     """``torch.compile`` could not compile the update (``TrainConfig.compile_update``)."""
 
 
-def compiled(step: Callable[..., Tensor]) -> Callable[..., Tensor]:
-    """``step`` compiled by ``torch.compile`` (inductor: one graph, static shapes), with a
-    clear error where it cannot compile (inductor needs a C++ compiler)."""
-    graph = torch.compile(step, fullgraph=True, dynamic=False)
-    first_call = [True]
+class CompiledStep(Generic[T]):
+    """``step(tensors, batch, noise)`` compiled by ``torch.compile`` (inductor: one graph,
+    static shapes), called as ``(batch, noise)`` on the tensors last given to :meth:`use`,
+    with a clear error where it cannot compile (inductor needs a C++ compiler). The graph
+    takes every tensor as one flat argument list, gathered once: its guards are cheaper to
+    check than a nested structure's, and nothing is flattened per call."""
 
-    def run(*args: Any) -> Tensor:
-        if not first_call[0]:
-            return graph(*args)
+    def __init__(self, step: Callable[[TD3Tensors, Batch, Tensor], T], tensors: TD3Tensors):
+        spec = tree_structure(tensors)
+        state_count = spec.num_leaves
+
+        def flat_step(*leaves: Tensor) -> T:
+            state = tree_unflatten(list(leaves[:state_count]), spec)
+            *batch, noise = leaves[state_count:]
+            return step(state, Batch(*batch), noise)
+
+        self._spec = spec
+        self._flat_step = flat_step
+        self._graph = self._compile(cpp_wrapper=True)
+        self._leaves: list[Tensor] = []
+        self._compiled = False
+        self.use(tensors)
+
+    def use(self, tensors: TD3Tensors) -> None:
+        """Run on ``tensors`` from now on (same layout: after a checkpoint loads)."""
+        if tree_structure(tensors) != self._spec:
+            raise ValueError("CompiledStep.use needs tensors of the layout it compiled")
+        self._leaves = tree_leaves(tensors)
+
+    def __call__(self, batch: Batch, noise: Tensor) -> T:
+        if self._compiled:
+            return self._graph(*self._leaves, *batch, noise)
         try:
-            result = graph(*args)
+            result = self._graph(*self._leaves, *batch, noise)
+        except Exception:
+            # the C++ wrapper is inductor's younger code path: fall back to the Python one
+            self._graph = self._compile(cpp_wrapper=False)
+            result = self._first_call(batch, noise)
+            warnings.warn(
+                "--compile: inductor's C++ wrapper failed; compiled with the Python wrapper "
+                "(about 0.2 ms more per update)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        self._compiled = True
+        return result
+
+    def _compile(self, cpp_wrapper: bool) -> Callable[..., T]:
+        options: dict[str, str | int | bool | Callable[..., Any]] = {"cpp_wrapper": cpp_wrapper}
+        return torch.compile(self._flat_step, fullgraph=True, dynamic=False, options=options)
+
+    def _first_call(self, batch: Batch, noise: Tensor) -> T:
+        try:
+            return self._graph(*self._leaves, *batch, noise)
         except Exception as error:
             cause = type(error.__cause__ or error).__name__
             raise UpdateCompileError(
@@ -225,7 +303,3 @@ def compiled(step: Callable[..., Tensor]) -> Callable[..., Tensor]:
                 "a working C++ compiler (g++ or clang, or set CXX): train without --compile, "
                 "or set TORCHDYNAMO_VERBOSE=1 to see the compiler's output"
             ) from error
-        first_call[0] = False
-        return result
-
-    return run
