@@ -3,6 +3,7 @@
     python examples/train_pendulum.py              # ~20k steps: a few minutes on a laptop
     python examples/train_pendulum.py --steps 2000 # a smoke run
     python examples/train_pendulum.py --bfloat16   # faster on CPUs with AMX / AVX512-BF16
+    python examples/train_pendulum.py --bfloat16 --compile  # fastest: compiled updates
 
 The same as ``robotkit train pendulum --algo r-td3 --steps 20000 --run-dir runs/example``.
 Every run keeps the policy of its best evaluation beside the latest checkpoint; this script
@@ -28,6 +29,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--bfloat16", action="store_true", help="bfloat16 matrix products")
+    parser.add_argument("--compile", action="store_true", help="compile the update (g++)")
     args = parser.parse_args()
     run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="robotkit-")) / "pendulum-r-td3"
 
@@ -39,6 +41,7 @@ def main() -> None:
         eval_interval=max(args.steps // 4, 1),
         eval_episodes=5,
         matmul_precision="bfloat16" if args.bfloat16 else "float32",
+        compile_update=args.compile,
     )
     result = train(config, run_dir, progress=lambda p: print(f"\rstep {p.step}", end=""))
     print(f"\nlast eval {result.last_eval_mean:.1f} ± {result.last_eval_std:.1f} in {run_dir}")

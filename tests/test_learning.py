@@ -44,17 +44,22 @@ def random_return(discrete: bool, seed: int, episodes: int = 5) -> float:
     return float(np.mean(returns))
 
 
-RUNS = [(algo, "float32") for algo in BUDGETS] + [("td3", "bfloat16"), ("r-td3", "bfloat16")]
-"""(algo, matmul precision): the bfloat16 products must learn as well as float32 ones."""
+RUNS = [(algo, "float32", False) for algo in BUDGETS]
+RUNS += [("td3", "bfloat16", False), ("r-td3", "bfloat16", False), ("r-td3", "bfloat16", True)]
+"""(algo, matmul precision, compiled): bfloat16 products and the compiled update (the
+fastest setting) must learn as well as float32 eager ones."""
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("algo", "precision"), RUNS)
-def test_learns_to_beat_a_random_policy(algo: str, precision: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("algo", "precision", "compile_update"), RUNS)
+def test_learns_to_beat_a_random_policy(
+    algo: str, precision: str, compile_update: bool, tmp_path: Path
+) -> None:
     steps, warmup = BUDGETS[algo]
     config = TrainConfig(
         algo=algo,
         matmul_precision=precision,
+        compile_update=compile_update,
         steps=steps,
         warmup_steps=warmup,
         eval_interval=steps // 2,
@@ -65,5 +70,6 @@ def test_learns_to_beat_a_random_policy(algo: str, precision: str, tmp_path: Pat
     )
     result = train(config, tmp_path / algo)
     baseline = random_return(discrete=algo.endswith("dqn"), seed=0)
-    print(f"{algo} {precision}: eval {result.last_eval_mean:.0f} vs random {baseline:.0f}")
+    mode = f"{algo} {precision}{' compiled' if compile_update else ''}"
+    print(f"{mode}: eval {result.last_eval_mean:.0f} vs random {baseline:.0f}")
     assert result.last_eval_mean > baseline + MARGIN

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import types
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -258,8 +259,14 @@ class CompiledStep(Generic[T]):
             *batch, noise = leaves[state_count:]
             return step(state, Batch(*batch), noise)
 
+        # torch.compile caches graphs per code object, and every CompiledStep's flat_step
+        # shares one: give each its own, or the critic's and the combined step's graphs
+        # would sit in one cache and every call would check both guard sets
+        code = flat_step.__code__.replace(co_name=f"flat_{step.__name__}")
+        self._flat_step = types.FunctionType(
+            code, flat_step.__globals__, code.co_name, None, flat_step.__closure__
+        )
         self._spec = spec
-        self._flat_step = flat_step
         self._graph = self._compile(cpp_wrapper=True)
         self._leaves: list[Tensor] = []
         self._compiled = False
