@@ -2,12 +2,14 @@
 
 robotkit ``td3`` and ``r-td3`` beside Stable-Baselines3 TD3 with the same networks
 (256-256), batch 256, the same env (``robotkit/Pendulum-v0`` on its twin), the same torch
-thread count, in one run; printed as ratios. robotkit runs twice: with float32 products (the
-default) and with ``--matmul-precision bfloat16`` (hidden layers' products in bfloat16,
-which CPUs with AMX or AVX512-BF16 do several times faster). Also: the GRU step's share of
-one env step, and the p50/p99 of one update against the pendulum's 60 ms control period.
+thread count, in one run; printed as ratios. robotkit runs with float32 products (the
+default), with ``--matmul-precision bfloat16`` (hidden layers' products in bfloat16, which
+CPUs with AMX or AVX512-BF16 do several times faster), and with bfloat16 and ``--compile``
+(the update compiled by torch.compile; ``--compile-float32`` adds compiled float32). Also:
+the GRU step's share of one env step, and the p50/p99 of one update against the
+pendulum's 60 ms control period.
 
-    python bench/throughput.py                  # a few thousand steps each (~1-2 min)
+    python bench/throughput.py                  # a few thousand steps each (~5-8 min)
     python bench/throughput.py --steps 20000    # longer, steadier figures
     python bench/throughput.py --threads 2      # both cores
 

@@ -307,6 +307,7 @@ class CompiledStep(Generic[T]):
             cause = type(error.__cause__ or error).__name__
             raise UpdateCompileError(
                 f"--compile: torch.compile could not compile the TD3 update ({cause}); it needs "
-                "a working C++ compiler (g++ or clang, or set CXX): train without --compile, "
-                "or set TORCHDYNAMO_VERBOSE=1 to see the compiler's output"
+                "a working C++ compiler and Python headers (g++ or clang, or set CXX; "
+                "python3-dev): train without --compile, or set TORCHDYNAMO_VERBOSE=1 to see "
+                "the compiler's output"
             ) from error
