@@ -54,8 +54,8 @@ def _param_order(layers: list[Dense], params: list[Tensor]) -> list[int]:
 @dataclass(frozen=True)
 class TD3Steps:
     """TD3's two update steps as functions of :class:`TD3Tensors` and a batch: the code that
-    ``torch.compile`` compiles with ``TrainConfig.compile_update``, and that runs eagerly otherwise.
-    Everything here is fixed for a run (Python constants to the compiler)."""
+    ``torch.compile`` compiles with ``TrainConfig.compile_update``, and that runs eagerly
+    otherwise. Everything here is fixed for a run (Python constants to the compiler)."""
 
     gamma: float
     tau: float
@@ -129,8 +129,8 @@ class TD3(Agent):
     The gradients are written out by hand (:mod:`robotkit.agents.mlp_grad`) instead of
     taken by autograd, both critics are one :class:`TwinQCritic`, and Adam is a function of
     tensors (:mod:`robotkit.agents.adam`): an update is a plain function of tensors
-    (:class:`TD3Steps`), which ``TrainConfig.compile_update`` hands to ``torch.compile`` to fuse
-    its elementwise work into a few loops. The update rule is Fujimoto's, line for line:
+    (:class:`TD3Steps`), which ``TrainConfig.compile_update`` hands to ``torch.compile`` to
+    fuse its elementwise work into a few loops. The update rule is Fujimoto's, line for line:
 
     - critic: y = r + γ(1 − done)·min_k Q'_k(s', clip(π'(s') + clip(ε, ±c), ±1)),
       ε ~ N(0, σ²); loss Σ_k mean (Q_k(s, a) − y)²;
@@ -219,13 +219,13 @@ class TD3(Agent):
     def update(self, batch: Batch, step: int) -> None:
         with torch.no_grad():
             noise = torch.randn_like(batch.actions)
-            self.updates += 1
-            if self.updates % self.config.policy_delay:
+            if (self.updates + 1) % self.config.policy_delay:
                 self._log(0, self._critic_step(batch, noise))
             else:  # the delayed actor step too: one call (one compiled graph)
                 critic_loss, actor_loss = self._both_steps(batch, noise)
                 self._log(0, critic_loss)
                 self._log(1, actor_loss)
+            self.updates += 1  # counted once done: an update that raised did not happen
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if "qf1" in state and "critic" not in state:
