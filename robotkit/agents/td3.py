@@ -6,13 +6,12 @@ import types
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 from typing import Any, Generic, NamedTuple, TypeVar
 
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils._pytree import tree_leaves, tree_structure, tree_unflatten
+from torch.utils._pytree import TreeSpec, tree_leaves, tree_structure, tree_unflatten
 
 from robotkit.agents.adam import AdamSettings, AdamTensors, adam_step, adam_tensors
 from robotkit.agents.base import Agent, add_exploration_noise, frozen_copy
@@ -174,27 +173,13 @@ class TD3(Agent):
             critic_order=tuple(_param_order(self.critic.layers, list(self.critic.parameters()))),
         )
         self.tensors = self._gather_tensors()
-        self._critic_step: Callable[[Batch, Tensor], Tensor] = partial(
-            self.steps.critic_step, self.tensors
+        self._critic_step: Callable[[TD3Tensors, Batch, Tensor], Tensor] = self.steps.critic_step
+        self._both_steps: Callable[[TD3Tensors, Batch, Tensor], tuple[Tensor, Tensor]] = (
+            self.steps.critic_and_actor_step
         )
-        self._both_steps: Callable[[Batch, Tensor], tuple[Tensor, Tensor]] = partial(
-            self.steps.critic_and_actor_step, self.tensors
-        )
-        self._bind_steps()
-
-    def _bind_steps(self) -> None:
-        """Point the update at the current :attr:`tensors`, eagerly or compiled."""
-        if not self.config.compile_update:
-            self._critic_step = partial(self.steps.critic_step, self.tensors)
-            self._both_steps = partial(self.steps.critic_and_actor_step, self.tensors)
-            return
-        if not isinstance(self._critic_step, CompiledStep):
-            self._critic_step = CompiledStep(self.steps.critic_step, self.tensors)
-            self._both_steps = CompiledStep(self.steps.critic_and_actor_step, self.tensors)
-        else:
-            assert isinstance(self._both_steps, CompiledStep)
-            self._critic_step.use(self.tensors)
-            self._both_steps.use(self.tensors)
+        if config.compile_update:
+            self._critic_step = CompiledStep(self.steps.critic_step)
+            self._both_steps = CompiledStep(self.steps.critic_and_actor_step)
 
     def _gather_tensors(self) -> TD3Tensors:
         def detached(layers: list[Dense]) -> list[Dense]:
@@ -220,9 +205,9 @@ class TD3(Agent):
         with torch.no_grad():
             noise = torch.randn_like(batch.actions)
             if (self.updates + 1) % self.config.policy_delay:
-                self._log(0, self._critic_step(batch, noise))
+                self._log(0, self._critic_step(self.tensors, batch, noise))
             else:  # the delayed actor step too: one call (one compiled graph)
-                critic_loss, actor_loss = self._both_steps(batch, noise)
+                critic_loss, actor_loss = self._both_steps(self.tensors, batch, noise)
                 self._log(0, critic_loss)
                 self._log(1, actor_loss)
             self.updates += 1  # counted once done: an update that raised did not happen
@@ -236,7 +221,6 @@ class TD3(Agent):
             )
         super().load_state_dict(state)
         self.tensors = self._gather_tensors()  # loading replaced the optimisers' state
-        self._bind_steps()
 
 
 class UpdateCompileError(RuntimeError):
@@ -245,13 +229,52 @@ class UpdateCompileError(RuntimeError):
 
 class CompiledStep(Generic[T]):
     """``step(tensors, batch, noise)`` compiled by ``torch.compile`` (inductor: one graph,
-    static shapes), called as ``(batch, noise)`` on the tensors last given to :meth:`use`,
-    with a clear error where it cannot compile (inductor needs a C++ compiler). The graph
-    takes every tensor as one flat argument list, gathered once: its guards are cheaper to
-    check than a nested structure's, and nothing is flattened per call."""
+    static shapes), with a clear error where it cannot compile (inductor needs a C++
+    compiler). The graph takes every tensor as one flat argument list: its guards are
+    cheaper to check than a nested structure's. The list is gathered when a call brings a
+    :class:`TD3Tensors` other than the last one (the first call, and after a checkpoint
+    loads), not on every call."""
 
-    def __init__(self, step: Callable[[TD3Tensors, Batch, Tensor], T], tensors: TD3Tensors):
-        spec = tree_structure(tensors)
+    def __init__(self, step: Callable[[TD3Tensors, Batch, Tensor], T]):
+        self._step = step
+        self._spec: TreeSpec | None = None
+        self._state: TD3Tensors | None = None
+        self._leaves: list[Tensor] = []
+        self._graph: Callable[..., T] | None = None
+
+    def __call__(self, state: TD3Tensors, batch: Batch, noise: Tensor) -> T:
+        if state is not self._state:
+            self._gather(state)
+        if self._graph is not None:
+            return self._graph(*self._leaves, *batch, noise)
+        self._graph = self._compile(cpp_wrapper=True)
+        try:
+            return self._first_call(batch, noise)
+        except UpdateCompileError:
+            # the C++ wrapper is inductor's younger code path: fall back to the Python one
+            self._graph = self._compile(cpp_wrapper=False)
+            try:
+                result = self._first_call(batch, noise)
+            except UpdateCompileError:
+                self._graph = None
+                raise
+            warnings.warn(
+                "--compile: inductor's C++ wrapper failed; compiled with the Python wrapper "
+                "(about 0.2 ms more per update)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            return result
+
+    def _gather(self, state: TD3Tensors) -> None:
+        spec = tree_structure(state)
+        if self._spec is not None and spec != self._spec:
+            raise ValueError("a CompiledStep runs on tensors of the layout it compiled")
+        self._spec, self._state, self._leaves = spec, state, tree_leaves(state)
+
+    def _compile(self, cpp_wrapper: bool) -> Callable[..., T]:
+        spec, step = self._spec, self._step
+        assert spec is not None
         state_count = spec.num_leaves
 
         def flat_step(*leaves: Tensor) -> T:
@@ -263,44 +286,14 @@ class CompiledStep(Generic[T]):
         # shares one: give each its own, or the critic's and the combined step's graphs
         # would sit in one cache and every call would check both guard sets
         code = flat_step.__code__.replace(co_name=f"flat_{step.__name__}")
-        self._flat_step = types.FunctionType(
+        flat = types.FunctionType(
             code, flat_step.__globals__, code.co_name, None, flat_step.__closure__
         )
-        self._spec = spec
-        self._graph = self._compile(cpp_wrapper=True)
-        self._leaves: list[Tensor] = []
-        self._compiled = False
-        self.use(tensors)
-
-    def use(self, tensors: TD3Tensors) -> None:
-        """Run on ``tensors`` from now on (same layout: after a checkpoint loads)."""
-        if tree_structure(tensors) != self._spec:
-            raise ValueError("CompiledStep.use needs tensors of the layout it compiled")
-        self._leaves = tree_leaves(tensors)
-
-    def __call__(self, batch: Batch, noise: Tensor) -> T:
-        if self._compiled:
-            return self._graph(*self._leaves, *batch, noise)
-        try:
-            result = self._graph(*self._leaves, *batch, noise)
-        except Exception:
-            # the C++ wrapper is inductor's younger code path: fall back to the Python one
-            self._graph = self._compile(cpp_wrapper=False)
-            result = self._first_call(batch, noise)
-            warnings.warn(
-                "--compile: inductor's C++ wrapper failed; compiled with the Python wrapper "
-                "(about 0.2 ms more per update)",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-        self._compiled = True
-        return result
-
-    def _compile(self, cpp_wrapper: bool) -> Callable[..., T]:
         options: dict[str, str | int | bool | Callable[..., Any]] = {"cpp_wrapper": cpp_wrapper}
-        return torch.compile(self._flat_step, fullgraph=True, dynamic=False, options=options)
+        return torch.compile(flat, fullgraph=True, dynamic=False, options=options)
 
     def _first_call(self, batch: Batch, noise: Tensor) -> T:
+        assert self._graph is not None
         try:
             return self._graph(*self._leaves, *batch, noise)
         except Exception as error:
