@@ -190,16 +190,16 @@ class TrainConfig:
                 f"matmul-precision must be one of {', '.join(MATMUL_PRECISIONS)}, "
                 f"got {self.matmul_precision!r}"
             )
-        if self.matmul_precision != "float32" and get_algo(self.algo).family != "td3":
-            raise ValueError(
-                f"matmul-precision {self.matmul_precision} is implemented for the TD3 family "
-                f"(td3, r-td3, ra-td3, stack-td3), not {self.algo}"
-            )
-        if self.compile_update and get_algo(self.algo).family != "td3":
-            raise ValueError(
-                "--compile is implemented for the TD3 family (td3, r-td3, ra-td3, stack-td3), "
-                f"not {self.algo}"
-            )
+        td3_only = {
+            f"matmul-precision {self.matmul_precision}": self.matmul_precision != "float32",
+            "--compile": self.compile_update,
+        }
+        for option, chosen in td3_only.items():
+            if chosen and get_algo(self.algo).family != "td3":
+                raise ValueError(
+                    f"{option} is implemented for the TD3 family "
+                    f"(td3, r-td3, ra-td3, stack-td3), not {self.algo}"
+                )
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")
         if self.grad_clip is not None and self.grad_clip < 0:
