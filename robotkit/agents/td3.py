@@ -14,7 +14,7 @@ from torch import Tensor
 from torch.utils._pytree import TreeSpec, tree_leaves, tree_structure, tree_unflatten
 
 from robotkit.agents.adam import AdamSettings, AdamTensors, adam_step, adam_tensors
-from robotkit.agents.base import Agent, add_exploration_noise, frozen_copy
+from robotkit.agents.base import Agent, add_exploration_noise, frozen_copy, polyak_update
 from robotkit.agents.mlp_grad import (
     Dense,
     TwinQCritic,
@@ -107,7 +107,7 @@ class TD3Steps:
         adam_step(t.actor_adam, _ordered(grads, self.actor_order), self.actor_adam)
         online = [x for layer in (*t.actor, *t.critic) for x in layer]
         targets = [x for layer in (*t.target_actor, *t.target_critic) for x in layer]
-        torch._foreach_lerp_(targets, online, self.tau)
+        polyak_update(online, targets, self.tau)
         return -q.mean()
 
     def critic_and_actor_step(
