@@ -78,7 +78,12 @@ def adam_tensors(optimizer: torch.optim.Adam) -> AdamTensors:
 
 def clip_total_norm_(grads: Sequence[Tensor], max_norm: float) -> None:
     """Scale ``grads`` in place so that their joint 2-norm is at most ``max_norm``."""
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(list(grads))))
+    if torch.compiler.is_compiling():
+        # inductor has no kernel of its own for _foreach_norm (it would call back into
+        # Python for it); squared sums it fuses into the loops that make the gradients
+        total = torch.stack([grad.square().sum() for grad in grads]).sum().sqrt()
+    else:
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(list(grads))))
     scale = torch.clamp(max_norm / (total + 1e-6), max=1.0)
     torch._foreach_mul_(list(grads), scale)
 
