@@ -44,7 +44,7 @@ def test_adam_step_equals_torch_adam(
             torch.nn.utils.clip_grad_norm_(theirs, max_grad_norm)
         reference.step()
         with torch.no_grad():
-            adam_step(state, _grads(step), settings)
+            adam_step([p.detach() for p in mine], state, _grads(step), settings)
     for a, b in zip(mine, theirs, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
     assert not torch.equal(mine[0], torch.nn.Parameter(_params(0)[0]))  # it moved
@@ -61,7 +61,7 @@ def test_a_loaded_state_is_gathered_afresh() -> None:
     optimizer = torch.optim.Adam(params, lr=1e-3)
     state = adam_tensors(optimizer)
     with torch.no_grad():
-        adam_step(state, _grads(0), AdamSettings.of(optimizer, 0.0))
+        adam_step(params, state, _grads(0), AdamSettings.of(optimizer, 0.0))
     saved = copy.deepcopy(optimizer.state_dict())  # as a checkpoint read back from disk
     optimizer.load_state_dict(saved)  # replaces the state tensors
     reloaded = adam_tensors(optimizer)

@@ -21,10 +21,10 @@ from torch import Tensor
 
 
 class AdamTensors(NamedTuple):
-    """The parameters (detached aliases: updating them updates the module) and Adam's state,
-    in the optimiser's parameter order."""
+    """Adam's state of one optimiser, in its parameter order. The parameters themselves are
+    not here: :func:`adam_step` takes them from whoever holds them, so a compiled step sees
+    each tensor once (an alias passed twice costs the compiled call extra work)."""
 
-    params: list[Tensor]
     exp_avgs: list[Tensor]
     exp_avg_sqs: list[Tensor]
     step: Tensor
@@ -52,7 +52,7 @@ class AdamSettings:
 
 
 def adam_tensors(optimizer: torch.optim.Adam) -> AdamTensors:
-    """The tensors :func:`adam_step` updates, with the state initialised as torch's Adam
+    """The state :func:`adam_step` updates, initialised as torch's Adam
     does at its first step where it is missing. Call again after ``load_state_dict``: loading
     replaces the state tensors."""
     params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -69,7 +69,6 @@ def adam_tensors(optimizer: torch.optim.Adam) -> AdamTensors:
     for state in states:
         state["step"] = step
     return AdamTensors(
-        params=[p.detach() for p in params],
         exp_avgs=[s["exp_avg"] for s in states],
         exp_avg_sqs=[s["exp_avg_sq"] for s in states],
         step=step,
@@ -88,9 +87,12 @@ def clip_total_norm_(grads: Sequence[Tensor], max_norm: float) -> None:
     torch._foreach_mul_(list(grads), scale)
 
 
-def adam_step(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -> None:
-    """One Adam step of every parameter in ``state`` given its gradient (``grads`` in the
-    same order; clipped in place first when ``settings.max_grad_norm``). Eagerly torch's
+def adam_step(
+    params: list[Tensor], state: AdamTensors, grads: list[Tensor], settings: AdamSettings
+) -> None:
+    """One Adam step of ``params`` (detached: updated in place) with their ``state`` given
+    their gradients (all three in the optimiser's order; ``grads`` clipped in place first
+    when ``settings.max_grad_norm``). Eagerly torch's
     fused CPU kernel (the one ``torch.optim.Adam(fused=True)`` calls: one pass over each
     tensor) where this torch has it; the ``_foreach`` form otherwise and when compiled."""
     if settings.max_grad_norm:
@@ -98,7 +100,7 @@ def adam_step(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -
     state.step.add_(1.0)
     if _FUSED is not None and not torch.compiler.is_compiling():
         _FUSED(
-            state.params,
+            params,
             grads,
             state.exp_avgs,
             state.exp_avg_sqs,
@@ -113,14 +115,16 @@ def adam_step(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -
             maximize=False,
         )
         return
-    _foreach_adam(state, grads, settings)
+    _foreach_adam(params, state, grads, settings)
 
 
 _FUSED = getattr(torch, "_fused_adam_", None)
 """torch's fused Adam kernel (a private op; present on CPU since torch 2.4)."""
 
 
-def _foreach_adam(state: AdamTensors, grads: list[Tensor], settings: AdamSettings) -> None:
+def _foreach_adam(
+    params: list[Tensor], state: AdamTensors, grads: list[Tensor], settings: AdamSettings
+) -> None:
     """Adam's arithmetic in ``_foreach`` operations (the step count already advanced)."""
     step = state.step
     torch._foreach_lerp_(state.exp_avgs, grads, 1.0 - settings.beta1)
@@ -132,4 +136,4 @@ def _foreach_adam(state: AdamTensors, grads: list[Tensor], settings: AdamSetting
     torch._foreach_add_(denominators, settings.eps)
     updates = torch._foreach_div(state.exp_avgs, denominators)
     torch._foreach_mul_(updates, -settings.lr / bias_correction1)
-    torch._foreach_add_(state.params, updates)
+    torch._foreach_add_(params, updates)

@@ -87,7 +87,10 @@ class TD3Steps:
         error = trace.output - target  # [2, B, 1]
         # loss = Σ_k mean_b error²; d loss/d q = 2·error/B
         grads = twin_gradients(t.critic, trace, error * (2.0 / error.shape[1]))
-        adam_step(t.critic_adam, _ordered(grads, self.critic_order), self.critic_adam)
+        critic_params = _ordered(t.critic, self.critic_order)
+        adam_step(
+            critic_params, t.critic_adam, _ordered(grads, self.critic_order), self.critic_adam
+        )
         return error.pow(2).mean() * error.shape[0]
 
     def actor_step(self, t: TD3Tensors, batch: Batch) -> Tensor:
@@ -104,7 +107,8 @@ class TD3Steps:
             first_column=self.feature_dim,
         )
         grads = actor_gradients(t.actor, trace, grad_actions)
-        adam_step(t.actor_adam, _ordered(grads, self.actor_order), self.actor_adam)
+        actor_params = _ordered(t.actor, self.actor_order)
+        adam_step(actor_params, t.actor_adam, _ordered(grads, self.actor_order), self.actor_adam)
         online = [x for layer in (*t.actor, *t.critic) for x in layer]
         targets = [x for layer in (*t.target_actor, *t.target_critic) for x in layer]
         polyak_update(online, targets, self.tau)
@@ -117,8 +121,9 @@ class TD3Steps:
         return self.critic_step(t, batch, noise), self.actor_step(t, batch)
 
 
-def _ordered(grads: list[Dense], order: tuple[int, ...]) -> list[Tensor]:
-    flat = [grad for layer in grads for grad in layer]
+def _ordered(layers: list[Dense], order: tuple[int, ...]) -> list[Tensor]:
+    """The tensors of ``layers`` (parameters or their gradients) in an optimiser's order."""
+    flat = [tensor for layer in layers for tensor in layer]
     return [flat[i] for i in order]
 
 
