@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -79,6 +80,12 @@ def test_the_compiled_update_equals_the_eager_one(algo: str, precision: str) -> 
     assert not any(torch.equal(a, b) for a, b in zip(start, _state(eager), strict=True))
     assert float(compiled.tensors.critic_adam.step) == 6.0
     assert float(compiled.tensors.actor_adam.step) == 3.0
+    # the compiled graph updated the actor where acting reads it (in place)
+    feature = batches[0].features[:1]
+    compiled.config = dataclasses.replace(compiled.config, exploration_noise=0.0)
+    np.testing.assert_allclose(
+        compiled.explore(feature, 0), compiled.actor(feature)[0].detach().numpy(), atol=1e-6
+    )
 
 
 def test_compiling_without_a_compiler_gives_a_one_line_error(tmp_path: Path) -> None:

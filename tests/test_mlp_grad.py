@@ -158,6 +158,40 @@ def test_a_td3_update_moves_only_what_it_should() -> None:
     assert np.isfinite(losses["critic_loss"]) and np.isfinite(losses["actor_loss"])
 
 
+@pytest.mark.parametrize("algo", ["td3", "ddpg"])
+def test_acting_follows_the_actor_through_updates_and_loads(algo: str) -> None:
+    """Acting runs in numpy on views of the actor's weights (NumpyActor): what it computes
+    must stay the module's forward after updates and after a checkpoint loads."""
+    from robotkit.agents.policy import build_policy
+    from robotkit.train.config import TrainConfig
+    from robotkit.train.loop import make_agent
+    from robotkit.train.replay import Batch
+
+    config = TrainConfig(algo=algo, hidden=(32, 32), exploration_noise=0.0).resolved()
+    agent = make_agent(config, build_policy(config), np.random.default_rng(0))
+    other = make_agent(config, build_policy(config), np.random.default_rng(1))
+    features, actions, target = _inputs(6)
+    features, actions = features[:, :6], actions[:, :1]
+    batch = Batch(features, actions, target, features.flip(0), torch.zeros(BATCH, 1))
+    feature = features[:1]
+
+    def acted() -> np.ndarray:
+        return agent.explore(feature, 0)
+
+    def module() -> np.ndarray:
+        return agent.policy.actor(feature)[0].detach().numpy()
+
+    before = module()
+    for step in range(2):
+        agent.update(batch, step)
+    assert not np.allclose(module(), before)  # the actor moved
+    np.testing.assert_allclose(acted(), module(), atol=1e-6)
+    for _ in range(3):
+        other.update(batch, 0)
+    agent.load_state_dict(other.state_dict())
+    np.testing.assert_allclose(acted(), other.policy.actor(feature)[0].detach().numpy(), atol=1e-6)
+
+
 def test_a_checkpoint_with_the_old_two_critic_layout_gets_a_clear_error() -> None:
     from robotkit.agents.policy import build_policy
     from robotkit.train.config import TrainConfig

@@ -121,15 +121,6 @@ class Agent:
         self.updates = int(state["updates"])
 
 
-def gaussian_explore(
-    policy: TorchPolicy, feature: Tensor, noise: float, rng: np.random.Generator
-) -> np.ndarray:
-    """π(feature) plus N(0, noise²) per dimension, clipped to [-1, 1] (DDPG)."""
-    with torch.no_grad():
-        action = policy.actor(feature)[0].numpy()
-    return add_exploration_noise(action, noise, rng)
-
-
 def add_exploration_noise(action: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
     """``action`` plus N(0, noise²) per dimension, clipped to [-1, 1]."""
     action = action + rng.normal(0.0, noise, size=action.shape).astype(np.float32)

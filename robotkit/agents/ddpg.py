@@ -7,7 +7,8 @@ import torch
 import torch.nn.functional as F  # noqa: N812 - the PyTorch convention
 from torch import Tensor
 
-from robotkit.agents.base import Agent, adam, frozen_copy, gaussian_explore, polyak_update
+from robotkit.agents.base import Agent, adam, add_exploration_noise, frozen_copy, polyak_update
+from robotkit.agents.mlp_grad import NumpyActor, linear_layers
 from robotkit.agents.networks import QCritic
 from robotkit.agents.policy import TorchPolicy
 from robotkit.train.config import TrainConfig
@@ -40,9 +41,12 @@ class DDPG(Agent):
             "actor_optimizer": self.actor_optimizer,
             "critic_optimizer": self.critic_optimizer,
         }
+        self._acting = NumpyActor(linear_layers(self.actor))  # views: Adam updates in place
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
-        return gaussian_explore(self.policy, feature, self.config.exploration_noise, self.rng)
+        """π(feature) plus N(0, σ²), clipped to [-1, 1]; π in numpy (:class:`NumpyActor`)."""
+        action = self._acting(feature.numpy()[0])
+        return add_exploration_noise(action, self.config.exploration_noise, self.rng)
 
     def update(self, batch: Batch, step: int) -> None:
         c = self.config

@@ -17,6 +17,7 @@ from robotkit.agents.adam import AdamSettings, AdamTensors, adam_step, adam_tens
 from robotkit.agents.base import Agent, add_exploration_noise, frozen_copy, polyak_update
 from robotkit.agents.mlp_grad import (
     Dense,
+    NumpyActor,
     TwinQCritic,
     actor_forward,
     actor_gradients,
@@ -178,6 +179,7 @@ class TD3(Agent):
             critic_order=tuple(_param_order(self.critic.layers, list(self.critic.parameters()))),
         )
         self.tensors = self._gather_tensors()
+        self._acting = NumpyActor(self.tensors.actor)
         self._critic_step: Callable[[TD3Tensors, Batch, Tensor], Tensor] = self.steps.critic_step
         self._both_steps: Callable[[TD3Tensors, Batch, Tensor], tuple[Tensor, Tensor]] = (
             self.steps.critic_and_actor_step
@@ -200,10 +202,8 @@ class TD3(Agent):
         )
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
-        """π(feature) plus N(0, σ²), clipped to [-1, 1]; π through the actor's own tensors
-        (:func:`actor_forward`, the module's forward without its per-call machinery)."""
-        with torch.no_grad():
-            action = actor_forward(self.tensors.actor, feature).output[0].numpy()
+        """π(feature) plus N(0, σ²), clipped to [-1, 1]; π in numpy (:class:`NumpyActor`)."""
+        action = self._acting(feature.numpy()[0])
         return add_exploration_noise(action, self.config.exploration_noise, self.rng)
 
     def update(self, batch: Batch, step: int) -> None:
@@ -226,6 +226,7 @@ class TD3(Agent):
             )
         super().load_state_dict(state)
         self.tensors = self._gather_tensors()  # loading replaced the optimisers' state
+        self._acting = NumpyActor(self.tensors.actor)
 
 
 class UpdateCompileError(RuntimeError):
