@@ -6,8 +6,8 @@ thread count, in one run; printed as ratios. robotkit runs with float32 products
 default), with ``--matmul-precision bfloat16`` (hidden layers' products in bfloat16, which
 CPUs with AMX or AVX512-BF16 do several times faster), and with bfloat16 and ``--compile``
 (the update compiled by torch.compile; ``--compile-float32`` adds compiled float32). Also:
-the GRU step's share of one env step, and the p50/p99 of one update against the
-pendulum's 60 ms control period.
+the GRU step's share of one env step (timed inside the loop), and the p50/p99 of one
+update against the pendulum's 60 ms control period.
 
     python bench/throughput.py                  # a few thousand steps each (~5-8 min)
     python bench/throughput.py --steps 20000    # longer, steadier figures
@@ -28,11 +28,13 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 import robotkit  # noqa: F401 - registers the envs
+from robotkit.agents.encoder import NumpyStepper
 from robotkit.robots import get_robot
 from robotkit.train.config import TrainConfig
 from robotkit.train.loop import Progress, Trainer
@@ -53,15 +55,24 @@ def rates_of(marks: Marks) -> tuple[float, float]:
     return (s1 - s0) / (w1 - w0), (s1 - s0) / (c1 - c0)
 
 
+Rate = tuple[float, float, float]
+"""(steps per wall second, steps per CPU second, ms of encoder steps per env step)."""
+
+
 def robotkit_rate(
     algo: str, steps: int, threads: int, precision: str = "float32", compile_update: bool = False
-) -> tuple[float, float]:
+) -> Rate:
     """Env steps/s of robotkit ``algo`` after warm-up (setup, the compile of a compiled
-    update, which happens at the first updates, and checkpoints excluded)."""
+    update, which happens at the first updates, and checkpoints excluded), and the time the
+    loop spent in encoder steps (the GRU's, for R-TD3) per env step, timed in the loop,
+    where the update before it has evicted the GRU's weights from cache."""
     marks: Marks = []
+    encoder_s = [0.0]
 
     def record(progress: Progress) -> None:
         marks.append((progress.step, time.perf_counter(), time.process_time()))
+        if progress.step < WARMUP + 100:
+            encoder_s[0] = 0.0
 
     config = TrainConfig(
         algo=algo,
@@ -74,13 +85,24 @@ def robotkit_rate(
         matmul_precision=precision,
         compile_update=compile_update,
     )
+    untimed_step = NumpyStepper.step
+
+    def timed_step(stepper: NumpyStepper, *args: Any) -> Any:
+        start = time.perf_counter()
+        result = untimed_step(stepper, *args)
+        encoder_s[0] += time.perf_counter() - start
+        return result
+
+    NumpyStepper.step = timed_step  # type: ignore[method-assign,assignment]  # this process only
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
         trainer.run_training()
-    return rates_of(marks[:-1])  # the last mark may include the final checkpoint
+    timed = [m for m in marks if m[0] >= WARMUP + 100]
+    encoder_ms = encoder_s[0] / (marks[-1][0] - timed[0][0]) * 1e3
+    return (*rates_of(marks[:-1]), encoder_ms)  # the last mark may include the final checkpoint
 
 
-def sb3_rate(steps: int, threads: int, tuned: bool = False) -> tuple[float, float] | None:
+def sb3_rate(steps: int, threads: int, tuned: bool = False) -> Rate | None:
     """Env steps/s of Stable-Baselines3 TD3 with the same nets and batch, after warm-up."""
     try:
         import gymnasium as gym
@@ -128,13 +150,13 @@ def sb3_rate(steps: int, threads: int, tuned: bool = False) -> tuple[float, floa
     callback = Record()
     model.learn(total_timesteps=WARMUP + steps, callback=callback)
     env.close()
-    return rates_of(callback.marks)
+    return (*rates_of(callback.marks), 0.0)
 
 
-def update_and_gru_timing(
+def update_timing(
     algo: str, updates: int, threads: int, precision: str = "float32", compile_update: bool = False
-) -> tuple[np.ndarray, float]:
-    """Times (ms) of ``updates`` single updates on a filled replay, and one GRU step (ms)."""
+) -> np.ndarray:
+    """Times (ms) of ``updates`` single updates on a filled replay."""
     from robotkit.agents.policy import build_policy
     from robotkit.train.loop import make_agent
 
@@ -166,19 +188,7 @@ def update_and_gru_timing(
         start = time.perf_counter()
         agent.update(replay.sample(256, rng), step)
         times[step] = time.perf_counter() - start
-
-    # what the loop runs per env step: normalise, then one encoder step (numpy)
-    stepper = policy.encoder.numpy_stepper()
-    mean, std = policy.obs_mean.numpy(), policy.obs_std.numpy()
-    observation = np.zeros(spec.observation_dim, np.float32)
-    state = stepper.initial_state()
-    for _ in range(200):
-        _, state = stepper.step((observation - mean) / std, state)
-    start = time.perf_counter()
-    for _ in range(2000):
-        _, state = stepper.step((observation - mean) / std, state)
-    encode_ms = (time.perf_counter() - start) / 2000 * 1e3
-    return times * 1e3, encode_ms
+    return times * 1e3
 
 
 def update_gflop(algo: str) -> float:
@@ -217,17 +227,17 @@ def product_gflops(threads: int, repeats: int = 300) -> float:
     return 2 * 256**3 * repeats / (time.perf_counter() - start) / 1e9
 
 
-def contender_rate(name: str, steps: int, threads: int) -> tuple[float, float] | None:
-    """Run one contender in a fresh Python process: (wall, CPU) steps/s, None if absent."""
+def contender_rate(name: str, steps: int, threads: int) -> Rate | None:
+    """Run one contender in a fresh Python process: its :data:`Rate`, None if absent."""
     command = [sys.executable, __file__, "--contender", name, "--steps", str(steps)]
     command += ["--threads", str(threads)]
     output = subprocess.run(command, capture_output=True, text=True, check=True).stdout
     values = output.strip().splitlines()[-1].split()[1:]
-    return None if values == ["none"] else (float(values[0]), float(values[1]))
+    return None if values == ["none"] else (float(values[0]), float(values[1]), float(values[2]))
 
 
 def run_contender(name: str, steps: int, threads: int) -> None:
-    rate: tuple[float, float] | None
+    rate: Rate | None
     if name == "sb3":
         rate = sb3_rate(steps, threads)
     elif name == "sb3-tuned":
@@ -236,7 +246,7 @@ def run_contender(name: str, steps: int, threads: int) -> None:
         name, _, compiled = name.partition("+")
         algo, _, precision = name.partition("@")
         rate = robotkit_rate(algo, steps, threads, precision or "float32", compiled == "compile")
-    print("RATE none" if rate is None else f"RATE {rate[0]} {rate[1]}")
+    print("RATE none" if rate is None else f"RATE {rate[0]} {rate[1]} {rate[2]}")
 
 
 def main() -> None:
@@ -269,12 +279,16 @@ def main() -> None:
         names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned"}
     print("env steps/s with one update per step; 'per CPU s' divides by the process's CPU")
     print("time, which a busy shared machine disturbs less than wall time")
-    rates: dict[str, tuple[float, float]] = {}
+    rates: dict[str, Rate] = {}
     for contender, label in names.items():
         rate = contender_rate(contender, args.steps, args.threads)
         if rate is not None:
             rates[label] = rate
-            print(f"{label:22s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s", flush=True)
+            line = f"{label:22s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
+            if "r-td3" in label:  # the GRU's share of a step, timed in the loop
+                share = 100 * rate[2] / (1e3 / rate[0])
+                line += f"   GRU step {rate[2] * 1e3:3.0f} us = {share:.1f}% (target <= 2%)"
+            print(line, flush=True)
 
     def ratio(a: str, b: str) -> str:
         return f"{rates[a][0] / rates[b][0]:5.2f}x wall, {rates[a][1] / rates[b][1]:5.2f}x CPU"
@@ -312,21 +326,12 @@ def main() -> None:
     timed = [("td3", "float32", False), ("r-td3", "float32", False), ("td3", "bfloat16", False)]
     timed += [("td3", "bfloat16", True), ("r-td3", "bfloat16", True)]
     for algo, precision, compile_update in timed:
-        times, encode_ms = update_and_gru_timing(
-            algo, args.updates, args.threads, precision, compile_update
-        )
-        line = (
+        times = update_timing(algo, args.updates, args.threads, precision, compile_update)
+        print(
             f"{algo:6s} {precision:8s}{' compiled' if compile_update else '         '} "
             f"update: p50 {np.percentile(times, 50):6.2f} ms, "
             f"p99 {np.percentile(times, 99):6.2f} ms (control period {period_ms:.0f} ms)"
         )
-        if algo == "r-td3" and precision == "float32" and not compile_update:
-            step_ms = 1e3 / rates["robotkit r-td3"][1]
-            line += (
-                f"; GRU step {encode_ms * 1e3:.0f} us = {100 * encode_ms / step_ms:.1f}% "
-                "of an env step (target <= 2%)"
-            )
-        print(line)
 
 
 if __name__ == "__main__":
