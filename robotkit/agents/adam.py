@@ -52,9 +52,9 @@ class AdamSettings:
 
 
 def adam_tensors(optimizer: torch.optim.Adam) -> AdamTensors:
-    """The state :func:`adam_step` updates, initialised as torch's Adam
-    does at its first step where it is missing. Call again after ``load_state_dict``: loading
-    replaces the state tensors."""
+    """The state :func:`adam_step` updates, initialised as torch's Adam does at its first
+    step where it is missing. Call again after ``load_state_dict``: loading replaces the
+    state tensors."""
     params = [p for group in optimizer.param_groups for p in group["params"]]
     for param in params:
         state = optimizer.state[param]
@@ -90,11 +90,11 @@ def clip_total_norm_(grads: Sequence[Tensor], max_norm: float) -> None:
 def adam_step(
     params: list[Tensor], state: AdamTensors, grads: list[Tensor], settings: AdamSettings
 ) -> None:
-    """One Adam step of ``params`` (detached: updated in place) with their ``state`` given
-    their gradients (all three in the optimiser's order; ``grads`` clipped in place first
-    when ``settings.max_grad_norm``). Eagerly torch's
-    fused CPU kernel (the one ``torch.optim.Adam(fused=True)`` calls: one pass over each
-    tensor) where this torch has it; the ``_foreach`` form otherwise and when compiled."""
+    """One Adam step of ``params`` (detached: updated in place) with their ``state``, given
+    their ``grads`` (all three in the optimiser's order; ``grads`` clipped in place first
+    when ``settings.max_grad_norm``). Eagerly torch's fused CPU kernel (the one
+    ``torch.optim.Adam(fused=True)`` calls: one pass over each tensor) where this torch has
+    it; the ``_foreach`` form otherwise and when compiled."""
     if settings.max_grad_norm:
         clip_total_norm_(grads, settings.max_grad_norm)
     state.step.add_(1.0)

@@ -88,9 +88,9 @@ class TD3Steps:
         error = trace.output - target  # [2, B, 1]
         # loss = Σ_k mean_b error²; d loss/d q = 2·error/B
         grads = twin_gradients(t.critic, trace, error * (2.0 / error.shape[1]))
-        critic_params = _ordered(t.critic, self.critic_order)
+        order = self.critic_order
         adam_step(
-            critic_params, t.critic_adam, _ordered(grads, self.critic_order), self.critic_adam
+            _ordered(t.critic, order), t.critic_adam, _ordered(grads, order), self.critic_adam
         )
         return error.pow(2).mean() * error.shape[0]
 
@@ -108,8 +108,8 @@ class TD3Steps:
             first_column=self.feature_dim,
         )
         grads = actor_gradients(t.actor, trace, grad_actions)
-        actor_params = _ordered(t.actor, self.actor_order)
-        adam_step(actor_params, t.actor_adam, _ordered(grads, self.actor_order), self.actor_adam)
+        order = self.actor_order
+        adam_step(_ordered(t.actor, order), t.actor_adam, _ordered(grads, order), self.actor_adam)
         online = [x for layer in (*t.actor, *t.critic) for x in layer]
         targets = [x for layer in (*t.target_actor, *t.target_critic) for x in layer]
         polyak_update(online, targets, self.tau)
