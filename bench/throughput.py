@@ -284,7 +284,7 @@ def main() -> None:
         rate = contender_rate(contender, args.steps, args.threads)
         if rate is not None:
             rates[label] = rate
-            line = f"{label:22s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
+            line = f"{label:25s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
             if "r-td3" in label:  # the GRU's share of a step, timed in the loop
                 share = 100 * rate[2] / (1e3 / rate[0])
                 line += f"   GRU step {rate[2] * 1e3:3.0f} us = {share:.1f}% (target <= 2%)"
@@ -298,10 +298,10 @@ def main() -> None:
         if td3 not in rates or r_td3 not in rates:
             continue
         if "SB3 TD3" in rates:
-            print(f"{td3 + ' / SB3 TD3:':31s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
+            print(f"{td3 + ' / SB3 TD3:':37s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
         if "SB3 TD3, tuned" in rates:
-            print(f"{td3 + ' / SB3 tuned:':31s}{ratio(td3, 'SB3 TD3, tuned')}")
-        print(f"{r_td3 + ' / td3:':31s}{ratio(r_td3, td3)}   (target >= 0.8x)")
+            print(f"{td3 + ' / SB3 tuned:':37s}{ratio(td3, 'SB3 TD3, tuned')}")
+        print(f"{r_td3 + ' / td3:':37s}{ratio(r_td3, td3)}   (target >= 0.8x)")
 
     # what the arithmetic alone allows: the matrix-product limit of both algorithms
     gflop = {algo: update_gflop(algo) for algo in ("td3", "r-td3")}
