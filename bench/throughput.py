@@ -12,6 +12,7 @@ update against the pendulum's 60 ms control period.
     python bench/throughput.py                  # a few thousand steps each (~5-8 min)
     python bench/throughput.py --steps 20000    # longer, steadier figures
     python bench/throughput.py --threads 2      # both cores
+    python bench/throughput.py --repeats 3 --only td3@bfloat16+compile,sb3   # medians
 
 Each contender runs in its own process (a fresh allocator and thread pool). robotkit tunes
 glibc's malloc thresholds and flushes subnormal floats for itself (``robotkit.train.speed``);
@@ -236,6 +237,39 @@ def contender_rate(name: str, steps: int, threads: int) -> Rate | None:
     return None if values == ["none"] else (float(values[0]), float(values[1]), float(values[2]))
 
 
+def measure(names: dict[str, str], steps: int, threads: int, repeats: int) -> dict[str, Rate]:
+    """Each contender's :data:`Rate` (label → rate), the median over ``repeats`` rounds
+    that run every contender in turn (so a drifting machine slows all of them alike)."""
+    rounds: dict[str, list[Rate]] = {}
+    for round_index in range(repeats):
+        if repeats > 1:
+            print(f"round {round_index + 1}/{repeats}", flush=True)
+        for contender, label in names.items():
+            rate = contender_rate(contender, steps, threads)
+            if rate is not None:
+                rounds.setdefault(label, []).append(rate)
+                print(rate_line(label, rate), flush=True)
+    rates = {label: median_rate(taken) for label, taken in rounds.items()}
+    if repeats > 1:
+        print(f"medians over {repeats} rounds:")
+        for label, rate in rates.items():
+            print(rate_line(label, rate))
+    return rates
+
+
+def median_rate(rates: list[Rate]) -> Rate:
+    wall, cpu, encoder_ms = (float(np.median(column)) for column in zip(*rates, strict=True))
+    return wall, cpu, encoder_ms
+
+
+def rate_line(label: str, rate: Rate) -> str:
+    line = f"{label:25s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
+    if "r-td3" in label:  # the GRU's share of a step, timed in the loop
+        share = 100 * rate[2] / (1e3 / rate[0])
+        line += f"   GRU step {rate[2] * 1e3:3.0f} us = {share:.1f}% (target <= 2%)"
+    return line
+
+
 def run_contender(name: str, steps: int, threads: int) -> None:
     rate: Rate | None
     if name == "sb3":
@@ -258,8 +292,19 @@ def main() -> None:
     parser.add_argument(
         "--compile-float32", action="store_true", help="also time compiled float32 updates"
     )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="rounds over the contenders, in turn; each rate is the median over rounds",
+    )
+    parser.add_argument(
+        "--only", help="comma-separated contenders to run (e.g. td3@bfloat16+compile,sb3)"
+    )
     parser.add_argument("--contender", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
     if args.contender:
         run_contender(args.contender, args.steps, args.threads)
         return
@@ -277,18 +322,15 @@ def main() -> None:
         names |= {"td3+compile": "robotkit td3 comp", "r-td3+compile": "robotkit r-td3 comp"}
     if not args.no_sb3:
         names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned"}
+    if args.only:
+        chosen = args.only.split(",")
+        unknown = sorted(set(chosen) - set(names))
+        if unknown:
+            parser.error(f"unknown contender(s) {', '.join(unknown)}; known: {', '.join(names)}")
+        names = {name: label for name, label in names.items() if name in chosen}
     print("env steps/s with one update per step; 'per CPU s' divides by the process's CPU")
     print("time, which a busy shared machine disturbs less than wall time")
-    rates: dict[str, Rate] = {}
-    for contender, label in names.items():
-        rate = contender_rate(contender, args.steps, args.threads)
-        if rate is not None:
-            rates[label] = rate
-            line = f"{label:25s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
-            if "r-td3" in label:  # the GRU's share of a step, timed in the loop
-                share = 100 * rate[2] / (1e3 / rate[0])
-                line += f"   GRU step {rate[2] * 1e3:3.0f} us = {share:.1f}% (target <= 2%)"
-            print(line, flush=True)
+    rates = measure(names, args.steps, args.threads, args.repeats)
 
     def ratio(a: str, b: str) -> str:
         return f"{rates[a][0] / rates[b][0]:5.2f}x wall, {rates[a][1] / rates[b][1]:5.2f}x CPU"
