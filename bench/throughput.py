@@ -69,11 +69,11 @@ def robotkit_rate(
     where the update before it has evicted the GRU's weights from cache."""
     marks: Marks = []
     encoder_s = [0.0]
+    encoder_marks: dict[int, float] = {}  # step → encoder seconds so far, at each mark
 
     def record(progress: Progress) -> None:
         marks.append((progress.step, time.perf_counter(), time.process_time()))
-        if progress.step < WARMUP + 100:
-            encoder_s[0] = 0.0
+        encoder_marks[progress.step] = encoder_s[0]
 
     config = TrainConfig(
         algo=algo,
@@ -98,9 +98,10 @@ def robotkit_rate(
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
         trainer.run_training()
-    timed = [m for m in marks if m[0] >= WARMUP + 100]
-    encoder_ms = encoder_s[0] / (marks[-1][0] - timed[0][0]) * 1e3
-    return (*rates_of(marks[:-1]), encoder_ms)  # the last mark may include the final checkpoint
+    marks = marks[:-1]  # the last mark may include the final checkpoint
+    first, last = next(m[0] for m in marks if m[0] >= WARMUP + 100), marks[-1][0]
+    encoder_ms = (encoder_marks[last] - encoder_marks[first]) / (last - first) * 1e3
+    return (*rates_of(marks), encoder_ms)
 
 
 def sb3_rate(steps: int, threads: int, tuned: bool = False) -> Rate | None:
