@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -121,8 +121,15 @@ class Agent:
         self.updates = int(state["updates"])
 
 
-def add_exploration_noise(action: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
-    """``action`` plus N(0, noise²) per dimension, clipped to [-1, 1]."""
+def gaussian_explore(
+    actor: Callable[[np.ndarray], np.ndarray],
+    feature: Tensor,
+    noise: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """π(feature) plus N(0, noise²) per dimension, clipped to [-1, 1] (TD3, DDPG); π is
+    ``actor`` on the feature's one row (a :class:`~robotkit.agents.mlp_grad.NumpyActor`)."""
+    action = actor(feature.numpy()[0])
     action = action + rng.normal(0.0, noise, size=action.shape).astype(np.float32)
     clipped: np.ndarray = np.clip(action, -1.0, 1.0)
     return clipped

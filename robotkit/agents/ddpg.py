@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812 - the PyTorch convention
 from torch import Tensor
 
-from robotkit.agents.base import Agent, adam, add_exploration_noise, frozen_copy, polyak_update
+from robotkit.agents.base import Agent, adam, frozen_copy, gaussian_explore, polyak_update
 from robotkit.agents.mlp_grad import NumpyActor, linear_layers
 from robotkit.agents.networks import QCritic
 from robotkit.agents.policy import TorchPolicy
@@ -45,8 +45,7 @@ class DDPG(Agent):
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
         """π(feature) plus N(0, σ²), clipped to [-1, 1]; π in numpy (:class:`NumpyActor`)."""
-        action = self._acting(feature.numpy()[0])
-        return add_exploration_noise(action, self.config.exploration_noise, self.rng)
+        return gaussian_explore(self._acting, feature, self.config.exploration_noise, self.rng)
 
     def update(self, batch: Batch, step: int) -> None:
         c = self.config

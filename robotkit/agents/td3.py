@@ -14,7 +14,7 @@ from torch import Tensor
 from torch.utils._pytree import TreeSpec, tree_leaves, tree_structure, tree_unflatten
 
 from robotkit.agents.adam import AdamSettings, AdamTensors, adam_step, adam_tensors
-from robotkit.agents.base import Agent, add_exploration_noise, frozen_copy, polyak_update
+from robotkit.agents.base import Agent, frozen_copy, gaussian_explore, polyak_update
 from robotkit.agents.mlp_grad import (
     Dense,
     NumpyActor,
@@ -203,8 +203,7 @@ class TD3(Agent):
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
         """π(feature) plus N(0, σ²), clipped to [-1, 1]; π in numpy (:class:`NumpyActor`)."""
-        action = self._acting(feature.numpy()[0])
-        return add_exploration_noise(action, self.config.exploration_noise, self.rng)
+        return gaussian_explore(self._acting, feature, self.config.exploration_noise, self.rng)
 
     def update(self, batch: Batch, step: int) -> None:
         with torch.no_grad():
