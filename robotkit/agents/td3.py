@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import types
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, NamedTuple, TypeVar
 
@@ -44,10 +44,14 @@ class TD3Tensors(NamedTuple):
     critic_adam: AdamTensors
 
 
+def _flat(layers: Sequence[Dense]) -> list[Tensor]:
+    """The tensors of ``layers`` as (weight, bias, weight, bias, ...)."""
+    return [tensor for layer in layers for tensor in layer]
+
+
 def _param_order(layers: list[Dense], params: list[Tensor]) -> list[int]:
-    """For each of ``params`` (an optimiser's order), its index among ``layers``' tensors
-    flattened as (weight, bias, weight, bias, ...)."""
-    flat = [tensor for layer in layers for tensor in layer]
+    """For each of ``params`` (an optimiser's order), its index in :func:`_flat` order."""
+    flat = _flat(layers)
     return [next(i for i, t in enumerate(flat) if t is p) for p in params]
 
 
@@ -110,8 +114,7 @@ class TD3Steps:
         grads = actor_gradients(t.actor, trace, grad_actions)
         order = self.actor_order
         adam_step(_ordered(t.actor, order), t.actor_adam, _ordered(grads, order), self.actor_adam)
-        online = [x for layer in (*t.actor, *t.critic) for x in layer]
-        targets = [x for layer in (*t.target_actor, *t.target_critic) for x in layer]
+        online, targets = _flat((*t.actor, *t.critic)), _flat((*t.target_actor, *t.target_critic))
         polyak_update(online, targets, self.tau)
         return -q.mean()
 
@@ -124,7 +127,7 @@ class TD3Steps:
 
 def _ordered(layers: list[Dense], order: tuple[int, ...]) -> list[Tensor]:
     """The tensors of ``layers`` (parameters or their gradients) in an optimiser's order."""
-    flat = [tensor for layer in layers for tensor in layer]
+    flat = _flat(layers)
     return [flat[i] for i in order]
 
 
