@@ -227,8 +227,9 @@ class TD3(Agent):
                 "start a new run (its policy still loads, exports and runs)"
             )
         super().load_state_dict(state)
-        self.tensors = self._gather_tensors()  # loading replaced the optimisers' state
-        self._acting = NumpyActor(self.tensors.actor)
+        # loading replaced the optimisers' state; the parameters it copied into in place, so
+        # the acting views (NumpyActor) still see them
+        self.tensors = self._gather_tensors()
 
 
 class UpdateCompileError(RuntimeError):
