@@ -298,7 +298,13 @@ class CompiledStep(Generic[T]):
         flat = types.FunctionType(
             code, flat_step.__globals__, code.co_name, None, flat_step.__closure__
         )
-        options: dict[str, str | int | bool | Callable[..., Any]] = {"cpp_wrapper": cpp_wrapper}
+        options: dict[str, str | int | bool | Callable[..., Any]] = {
+            "cpp_wrapper": cpp_wrapper,
+            # inductor's graph patterns turn a float32 product plus its bias into addmm, which
+            # on CPU first copies the bias, broadcast, into the whole output; without them
+            # the add fuses into the loop after the product (the update runs 2-6% faster)
+            "pattern_matcher": False,
+        }
         return torch.compile(flat, fullgraph=True, dynamic=False, options=options)
 
     def _first_call(self, batch: Batch, noise: Tensor) -> T:
