@@ -57,6 +57,18 @@ def test_the_pending_row_is_never_sampled() -> None:
     assert set(batch.next_features[:, 0].tolist()) == {1.0}
 
 
+def test_a_batch_holds_copies_that_later_writes_leave_alone() -> None:
+    # an update (or the learner thread) may still read a batch while the loop adds rows
+    buffer = ReplayBuffer(8, feature_dim=2, action_dim=1)
+    fill(buffer, [6])
+    batch = buffer.sample(64, np.random.default_rng(4))
+    before = [tensor.clone() for tensor in batch]
+    fill(buffer, [9], start=50.0)  # overwrites every row of the ring
+    for kept, tensor in zip(before, batch, strict=True):
+        assert torch.equal(kept, tensor)
+    assert all(tensor.dtype == torch.float32 and tensor.is_contiguous() for tensor in batch)
+
+
 def test_wrapping_keeps_next_features_right() -> None:
     buffer = ReplayBuffer(16, feature_dim=2, action_dim=1)
     transitions = fill(buffer, [6, 4, 9, 5, 7])

@@ -69,7 +69,6 @@ class ReplayBuffer:
         """Whether ``position`` holds a feature awaiting its transition."""
         self.transitions = 0
         """Transitions ever added (not capped)."""
-        self._torch = {name: torch.from_numpy(getattr(self, name)) for name in _ARRAYS[:4]}
 
     @property
     def nbytes(self) -> int:
@@ -128,17 +127,22 @@ class ReplayBuffer:
         return indices
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        """A uniform minibatch of transitions."""
-        rows = torch.from_numpy(self.sample_indices(batch_size, rng))
-        next_rows = (rows + 1) % self.capacity
-        t = self._torch
-        actions = t["actions"][rows]
+        """A uniform minibatch of transitions: fresh arrays (``numpy.take``, which gathers
+        rows at about half the cost of torch's indexing) handed to torch without a copy."""
+        rows = self.sample_indices(batch_size, rng)
+        next_rows = rows + 1
+        next_rows[next_rows == self.capacity] = 0
+
+        def gathered(array: np.ndarray, at: np.ndarray = rows) -> Tensor:
+            return torch.from_numpy(array.take(at, axis=0))
+
+        actions = gathered(self.actions)
         return Batch(
-            features=t["features"][rows],
+            features=gathered(self.features),
             actions=actions.long() if self.discrete else actions,
-            rewards=t["rewards"][rows],
-            next_features=t["features"][next_rows],
-            dones=t["terminated"][rows],
+            rewards=gathered(self.rewards),
+            next_features=gathered(self.features, next_rows),
+            dones=gathered(self.terminated),
         )
 
     def transitions_of_rows(self) -> np.ndarray:
