@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 import subprocess
@@ -86,6 +87,45 @@ def test_the_compiled_update_equals_the_eager_one(algo: str, precision: str) -> 
     np.testing.assert_allclose(
         compiled.explore(feature, 0), compiled.actor(feature)[0].detach().numpy(), atol=1e-6
     )
+
+
+def _batch_of(rows: int, feature_dim: int, seed: int) -> Batch:
+    generator = torch.Generator().manual_seed(seed)
+    features, next_features = (torch.randn(rows, feature_dim, generator=generator) for _ in "ab")
+    actions = torch.rand(rows, 1, generator=generator) * 2 - 1
+    rewards, dones = torch.randn(rows, 1, generator=generator), torch.zeros(rows, 1)
+    return Batch(features, actions, rewards, next_features, dones)
+
+
+def test_calls_that_skip_the_guards_fall_back_to_them_for_a_new_layout() -> None:
+    """After the first calls the compiled step skips its guards; a batch of another size and
+    the new tensors of a loaded checkpoint must still go through them (and recompile)."""
+    eager = _agent("td3", "float32", False, (32, 32))
+    compiled = _agent("td3", "float32", True, (32, 32))
+    feature_dim = eager.policy.encoder.feature_dim
+    same_size = [_batch_of(ROWS, feature_dim, seed) for seed in range(4)]
+    other_size = [_batch_of(24, feature_dim, seed) for seed in range(4, 6)]
+    for agent in (eager, compiled):
+        torch.manual_seed(5)
+        for step, batch in enumerate(same_size + other_size):
+            agent.update(batch, step)
+    for mine, theirs in zip(_state(compiled), _state(eager), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-4, atol=1e-5)
+    # a checkpoint of another agent, loaded: new optimiser state tensors, other weights
+    donor = _agent("td3", "float32", False, (32, 32))
+    torch.manual_seed(6)
+    for step, batch in enumerate(same_size):  # past Adam's first steps, which move each
+        donor.update(batch, step)  # weight by ±lr, so that rounding flips show most there
+    for agent in (eager, compiled):
+        # a copy each: torch's Adam keeps the loaded state tensors themselves, not copies
+        agent.load_state_dict(copy.deepcopy(donor.state_dict()))
+        torch.manual_seed(8)
+        for step, batch in enumerate(same_size[:2]):
+            agent.update(batch, step)
+    # graphs run on the tensors of before the load would differ by the weights' whole
+    # difference (~0.1)
+    for mine, theirs in zip(_state(compiled), _state(eager), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-4, atol=1e-5)
 
 
 def test_compiling_without_a_compiler_gives_a_one_line_error(tmp_path: Path) -> None:

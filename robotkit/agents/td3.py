@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import types
 import warnings
 from collections.abc import Callable, Sequence
@@ -236,13 +237,30 @@ class UpdateCompileError(RuntimeError):
     """``torch.compile`` could not compile the update (``TrainConfig.compile_update``)."""
 
 
+def _unguarded_stance() -> contextlib.AbstractContextManager[Any]:
+    """A reusable context in which compiled graphs skip their guards (torch >= 2.6, where
+    ``torch.compiler.set_stance`` came; before, a context that changes nothing)."""
+    set_stance = getattr(torch.compiler, "set_stance", None)
+    if set_stance is None:
+        return contextlib.nullcontext()
+    stance: contextlib.AbstractContextManager[Any] = set_stance(skip_guard_eval_unsafe=True)
+    stance.__exit__(None, None, None)  # making it set the stance: put the previous one back
+    return stance
+
+
 class CompiledStep(Generic[T]):
     """``step(tensors, batch, noise)`` compiled by ``torch.compile`` (inductor: one graph,
     static shapes), with a clear error where it cannot compile (inductor needs a C++
     compiler). The graph takes every tensor as one flat argument list: its guards are
     cheaper to check than a nested structure's. The list is gathered when a call brings a
     :class:`TD3Tensors` other than the last one (the first call, and after a checkpoint
-    loads), not on every call."""
+    loads), not on every call.
+
+    Checking the graph's guards (every input's dtype, shape and strides, and that no two
+    alias) cost about 0.1 ms per call, 5% of a TD3 update. The inputs' layout only changes
+    with new tensors or another batch shape, so a call checks them only then: the first
+    call after a gather, or a batch of other shapes, runs with the guards (and recompiles
+    if they fail); every other call runs under ``skip_guard_eval_unsafe``."""
 
     def __init__(self, step: Callable[[TD3Tensors, Batch, Tensor], T]):
         self._step = step
@@ -250,12 +268,25 @@ class CompiledStep(Generic[T]):
         self._state: TD3Tensors | None = None
         self._leaves: list[Tensor] = []
         self._graph: Callable[..., T] | None = None
+        self._checked_shapes: tuple[torch.Size, ...] | None = None
+        """The batch and noise shapes of the last guarded call; None after a gather."""
+        self._unguarded = _unguarded_stance()
 
     def __call__(self, state: TD3Tensors, batch: Batch, noise: Tensor) -> T:
         if state is not self._state:
             self._gather(state)
-        if self._graph is not None:
-            return self._graph(*self._leaves, *batch, noise)
+        shapes = (*(tensor.shape for tensor in batch), noise.shape)
+        if self._graph is None:
+            result = self._compile_and_call(batch, noise)
+        elif shapes == self._checked_shapes:
+            with self._unguarded:
+                return self._graph(*self._leaves, *batch, noise)
+        else:
+            result = self._graph(*self._leaves, *batch, noise)
+        self._checked_shapes = shapes
+        return result
+
+    def _compile_and_call(self, batch: Batch, noise: Tensor) -> T:
         self._graph = self._compile(cpp_wrapper=True)
         try:
             return self._first_call(batch, noise)
@@ -280,6 +311,7 @@ class CompiledStep(Generic[T]):
         if self._spec is not None and spec != self._spec:
             raise ValueError("a CompiledStep runs on tensors of the layout it compiled")
         self._spec, self._state, self._leaves = spec, state, tree_leaves(state)
+        self._checked_shapes = None
 
     def _compile(self, cpp_wrapper: bool) -> Callable[..., T]:
         spec, step = self._spec, self._step
