@@ -37,17 +37,18 @@ def _agent(algo: str, precision: str, compile_update: bool, hidden: tuple[int, .
     return agent
 
 
+def _batch_of(rows: int, feature_dim: int, seed: int) -> Batch:
+    generator = torch.Generator().manual_seed(seed)
+    features = torch.randn(rows, feature_dim, generator=generator)
+    actions = torch.rand(rows, 1, generator=generator) * 2 - 1
+    rewards = torch.randn(rows, 1, generator=generator)
+    dones = (torch.rand(rows, 1, generator=generator) < 0.1).float()
+    next_features = torch.randn(rows, feature_dim, generator=generator)
+    return Batch(features, actions, rewards, next_features, dones)
+
+
 def _batches(feature_dim: int, count: int) -> list[Batch]:
-    generator = torch.Generator().manual_seed(7)
-    batches = []
-    for _ in range(count):
-        features = torch.randn(ROWS, feature_dim, generator=generator)
-        actions = torch.rand(ROWS, 1, generator=generator) * 2 - 1
-        rewards = torch.randn(ROWS, 1, generator=generator)
-        dones = (torch.rand(ROWS, 1, generator=generator) < 0.1).float()
-        next_features = torch.randn(ROWS, feature_dim, generator=generator)
-        batches.append(Batch(features, actions, rewards, next_features, dones))
-    return batches
+    return [_batch_of(ROWS, feature_dim, seed) for seed in range(7, 7 + count)]
 
 
 def _state(agent: TD3) -> list[torch.Tensor]:
@@ -87,14 +88,6 @@ def test_the_compiled_update_equals_the_eager_one(algo: str, precision: str) -> 
     np.testing.assert_allclose(
         compiled.explore(feature, 0), compiled.actor(feature)[0].detach().numpy(), atol=1e-6
     )
-
-
-def _batch_of(rows: int, feature_dim: int, seed: int) -> Batch:
-    generator = torch.Generator().manual_seed(seed)
-    features, next_features = (torch.randn(rows, feature_dim, generator=generator) for _ in "ab")
-    actions = torch.rand(rows, 1, generator=generator) * 2 - 1
-    rewards, dones = torch.randn(rows, 1, generator=generator), torch.zeros(rows, 1)
-    return Batch(features, actions, rewards, next_features, dones)
 
 
 def test_calls_that_skip_the_guards_fall_back_to_them_for_a_new_layout() -> None:

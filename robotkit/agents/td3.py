@@ -257,7 +257,7 @@ class CompiledStep(Generic[T]):
     loads), not on every call.
 
     Checking the graph's guards (every input's dtype, shape and strides, and that no two
-    alias) cost about 0.1 ms per call, 5% of a TD3 update. The inputs' layout only changes
+    alias) costs about 0.07 ms a call here, 3% of a TD3 update. The inputs' layout only changes
     with new tensors or another batch shape, so a call checks them only then: the first
     call after a gather, or a batch of other shapes, runs with the guards (and recompiles
     if they fail); every other call runs under ``skip_guard_eval_unsafe``."""
@@ -334,7 +334,7 @@ class CompiledStep(Generic[T]):
             "cpp_wrapper": cpp_wrapper,
             # inductor's graph patterns turn a float32 product plus its bias into addmm, which
             # on CPU first copies the bias, broadcast, into the whole output; without them
-            # the add fuses into the loop after the product (the update runs 2-6% faster)
+            # the add fuses into the loop after the product (a TD3 update 1.5-3.5% faster)
             "pattern_matcher": False,
         }
         return torch.compile(flat, fullgraph=True, dynamic=False, options=options)
