@@ -122,6 +122,9 @@ def main() -> None:
             parser.error(f"git could not export {args.against!r}")
         sys.path.insert(0, tmp)
         versions = {"this checkout": build("robotkit", args), args.against: build(OTHER, args)}
+        other_module = type(versions[args.against][0]).__module__
+        if not other_module.startswith(f"{OTHER}."):
+            sys.exit(f"{args.against}'s agent came from {other_module}: an import kept its name")
         for agent, batches in versions.values():  # compile, warm the allocator
             chunk_ms(agent, batches, 100, 0)
         times: dict[str, list[float]] = {name: [] for name in versions}

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
 from click.testing import CliRunner
 
 from robotkit.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_bench_lists_the_benchmarks() -> None:
@@ -29,3 +36,24 @@ def test_a_failing_bench_reports_its_status() -> None:
     result = CliRunner().invoke(main, ["bench", "env-speed", "--no-such-option"])
     assert result.exit_code != 0
     assert "env-speed exited with status 2" in result.output
+
+
+def test_update_ab_compares_this_checkout_with_a_git_revision() -> None:
+    """The other revision is exported and imported under another package name; a tiny eager
+    run shows both versions build, update and get timed (the figures are not checked)."""
+    pytest.importorskip("torch")
+    if not (REPO / ".git").exists():
+        pytest.skip("needs a git checkout")
+    bench = [sys.executable, str(REPO / "bench" / "update_ab.py"), "--against", "HEAD"]
+    args = ["--eager", "--precision", "float32", "--rounds", "2", "--chunk", "2"]
+    result = subprocess.run([*bench, *args], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert lines[0].startswith("td3, float32, eager, 1 thread(s): 2 chunks of 2 updates")
+    assert "this checkout: median" in lines[1] and "HEAD: median" in lines[2]
+    assert float(lines[3].split(":")[1].split()[0]) > 0
+    refused = subprocess.run(
+        [*bench[:-1], "no-such-revision"], capture_output=True, text=True, timeout=60
+    )
+    assert refused.returncode == 2
+    assert "git could not export 'no-such-revision'" in refused.stderr
