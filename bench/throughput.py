@@ -155,6 +155,24 @@ def sb3_rate(steps: int, threads: int, tuned: bool = False) -> Rate | None:
     return (*rates_of(callback.marks), 0.0)
 
 
+def synthetic_replay(feature_dim: int, action_dim: int, rng: np.random.Generator) -> ReplayBuffer:
+    """A replay filled with 10,000 random transitions in episodes of 500 steps: batches to
+    time updates on (their values do not matter, their shapes and layout do)."""
+    replay = ReplayBuffer(20_000, feature_dim, action_dim)
+    replay.start_episode(np.zeros(feature_dim, np.float32))
+    for t in range(10_000):
+        replay.add(
+            rng.uniform(-1, 1, action_dim).astype(np.float32),
+            float(rng.normal()),
+            False,
+            rng.standard_normal(feature_dim).astype(np.float32),
+            t % 500 == 499,
+        )
+        if t % 500 == 499:
+            replay.start_episode(rng.standard_normal(feature_dim).astype(np.float32))
+    return replay
+
+
 def update_timing(
     algo: str, updates: int, threads: int, precision: str = "float32", compile_update: bool = False
 ) -> np.ndarray:
@@ -169,20 +187,7 @@ def update_timing(
     policy = build_policy(config)
     rng = np.random.default_rng(0)
     agent = make_agent(config, policy, rng)
-    spec = get_robot(config.robot)
-    feature_dim = policy.encoder.feature_dim
-    replay = ReplayBuffer(20_000, feature_dim, spec.action_dim)
-    replay.start_episode(np.zeros(feature_dim, np.float32))
-    for t in range(10_000):
-        replay.add(
-            rng.uniform(-1, 1, 1).astype(np.float32),
-            float(rng.normal()),
-            False,
-            rng.standard_normal(feature_dim).astype(np.float32),
-            t % 500 == 499,
-        )
-        if t % 500 == 499:
-            replay.start_episode(rng.standard_normal(feature_dim).astype(np.float32))
+    replay = synthetic_replay(policy.encoder.feature_dim, policy.action_dim, rng)
     for step in range(50):
         agent.update(replay.sample(256, rng), step)
     times = np.empty(updates)

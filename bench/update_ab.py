@@ -14,7 +14,8 @@ clean tree (A against itself) shows the noise floor: ratios within about 1.5% of
 The other revision is exported with ``git archive`` into a temporary directory as the
 package ``robotkit_ab`` (its own ``robotkit.`` imports renamed), so the two versions'
 modules, and their compiled graphs, are separate. It must accept the same ``TrainConfig``
-fields used here. A benchmark prints figures; it asserts nothing.
+fields used here, and update on this checkout's batches. A benchmark prints figures; it
+asserts nothing.
 """
 
 from __future__ import annotations
@@ -64,28 +65,25 @@ def module(package: str, name: str) -> ModuleType:
     return importlib.import_module(f"{package}.{name}")
 
 
-def build(package: str, args: argparse.Namespace) -> tuple[Any, list[Any]]:
-    """An agent of ``package`` and 50 batches of a synthetic replay (same seed for both)."""
+def build(package: str, args: argparse.Namespace) -> Any:
+    """An agent of ``package`` (same seeds for both versions)."""
     config_module = module(package, "train.config")
     config = config_module.TrainConfig(
         algo=args.algo, matmul_precision=args.precision, compile_update=args.compile
     ).resolved()
     policy = module(package, "agents.policy").build_policy(config)
-    rng = np.random.default_rng(0)
     torch.manual_seed(0)
-    agent = module(package, "train.loop").make_agent(config, policy, rng)
-    feature_dim, action_dim = policy.encoder.feature_dim, policy.action_dim
-    replay = module(package, "train.replay").ReplayBuffer(20_000, feature_dim, action_dim)
-    replay.start_episode(np.zeros(feature_dim, np.float32))
-    for step in range(10_000):
-        action = rng.uniform(-1, 1, action_dim).astype(np.float32)
-        feature = rng.standard_normal(feature_dim).astype(np.float32)
-        episode_end = step % 500 == 499
-        replay.add(action, float(rng.normal()), False, feature, episode_end)
-        if episode_end:
-            replay.start_episode(rng.standard_normal(feature_dim).astype(np.float32))
-    batches = [replay.sample(256, rng) for _ in range(50)]
-    return agent, batches
+    return module(package, "train.loop").make_agent(config, policy, np.random.default_rng(0))
+
+
+def batches_for(agent: Any) -> list[Any]:
+    """50 batches of this checkout's synthetic replay, which both versions update on."""
+    from throughput import synthetic_replay  # bench/, beside this script
+
+    rng = np.random.default_rng(0)
+    policy = agent.policy
+    replay = synthetic_replay(policy.encoder.feature_dim, policy.action_dim, rng)
+    return [replay.sample(256, rng) for _ in range(50)]
 
 
 def chunk_ms(agent: Any, batches: list[Any], updates: int, first: int) -> float:
@@ -122,17 +120,19 @@ def main() -> None:
             parser.error(f"git could not export {args.against!r}")
         sys.path.insert(0, tmp)
         versions = {"this checkout": build("robotkit", args), args.against: build(OTHER, args)}
-        other_module = type(versions[args.against][0]).__module__
+        other_module = type(versions[args.against]).__module__
         if not other_module.startswith(f"{OTHER}."):
             sys.exit(f"{args.against}'s agent came from {other_module}: an import kept its name")
-        for agent, batches in versions.values():  # compile, warm the allocator
+        batches = batches_for(versions["this checkout"])
+        for agent in versions.values():  # compile, warm the allocator
             chunk_ms(agent, batches, 100, 0)
         times: dict[str, list[float]] = {name: [] for name in versions}
         for round_index in range(args.rounds):
             names = list(versions) if round_index % 2 else list(versions)[::-1]
             for name in names:
-                agent, batches = versions[name]
-                times[name].append(chunk_ms(agent, batches, args.chunk, 1000 + round_index))
+                times[name].append(
+                    chunk_ms(versions[name], batches, args.chunk, 1000 + round_index)
+                )
     mode = "compiled" if args.compile else "eager"
     print(
         f"{args.algo}, {args.precision}, {mode}, {args.threads} thread(s): "
