@@ -13,6 +13,7 @@ update against the pendulum's 60 ms control period.
     python bench/throughput.py --steps 20000    # longer, steadier figures
     python bench/throughput.py --threads 2      # both cores
     python bench/throughput.py --repeats 3 --only td3@bfloat16+compile,sb3   # medians
+    python bench/throughput.py --encoder-hidden 128,64   # r-td3 with two GRU widths too
 
 Each contender runs in its own process (a fresh allocator and thread pool). robotkit tunes
 glibc's malloc thresholds and flushes subnormal floats for itself (``robotkit.train.speed``);
@@ -44,6 +45,10 @@ from robotkit.train.replay import ReplayBuffer
 WARMUP = 256
 """Random steps before the first update (one batch), for every contender."""
 
+PAPER_WIDTH = TrainConfig().encoder_hidden
+"""The GRU's hidden width by default (the paper's 128); r-td3 contenders of other widths are
+named ``r-td3@...:hWIDTH`` and labelled ``r-td3 hWIDTH``."""
+
 
 Marks = list[tuple[int, float, float]]
 """(step, wall clock, process CPU time) samples."""
@@ -61,7 +66,12 @@ Rate = tuple[float, float, float]
 
 
 def robotkit_rate(
-    algo: str, steps: int, threads: int, precision: str = "float32", compile_update: bool = False
+    algo: str,
+    steps: int,
+    threads: int,
+    precision: str = "float32",
+    compile_update: bool = False,
+    encoder_hidden: int = PAPER_WIDTH,
 ) -> Rate:
     """Env steps/s of robotkit ``algo`` after warm-up (setup, the compile of a compiled
     update, which happens at the first updates, and checkpoints excluded), and the time the
@@ -85,6 +95,7 @@ def robotkit_rate(
         torch_threads=threads,
         matmul_precision=precision,
         compile_update=compile_update,
+        encoder_hidden=encoder_hidden,
     )
     untimed_step = NumpyStepper.step
 
@@ -98,6 +109,7 @@ def robotkit_rate(
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, Path(tmp) / "run", progress=record, progress_interval_s=0.0)
         trainer.run_training()
+    print(f"feature width {trainer.policy.encoder.feature_dim}")  # what actor and critic see
     marks = marks[:-1]  # the last mark may include the final checkpoint
     first, last = next(m[0] for m in marks if m[0] >= WARMUP + 100), marks[-1][0]
     encoder_ms = (encoder_marks[last] - encoder_marks[first]) / (last - first) * 1e3
@@ -198,7 +210,7 @@ def update_timing(
     return times * 1e3
 
 
-def update_gflop(algo: str) -> float:
+def update_gflop(algo: str, encoder_hidden: int = PAPER_WIDTH) -> float:
     """Matrix-product arithmetic of one update of ``algo`` on the pendulum, GFLOP, counted by
     torch's FLOP counter over two updates (one with the delayed actor step) of the agent."""
     from torch.utils.flop_counter import FlopCounterMode
@@ -207,7 +219,7 @@ def update_gflop(algo: str) -> float:
     from robotkit.train.loop import make_agent
     from robotkit.train.replay import Batch
 
-    config = TrainConfig(algo=algo).resolved()
+    config = TrainConfig(algo=algo, encoder_hidden=encoder_hidden).resolved()
     assert config.batch_size is not None and config.policy_delay == 2
     policy = build_policy(config)
     agent = make_agent(config, policy, np.random.default_rng(0))
@@ -276,6 +288,25 @@ def rate_line(label: str, rate: Rate) -> str:
     return line
 
 
+def encoder_widths(text: str) -> list[int] | None:
+    """The GRU widths of ``--encoder-hidden`` ("128,64"), None where one is not a positive
+    whole number."""
+    try:
+        widths = [int(part) for part in text.split(",")]
+    except ValueError:
+        return None
+    return widths if all(width > 0 for width in widths) else None
+
+
+def r_td3_name(setting: str, width: int) -> str:
+    """The contender name of r-td3 with ``setting`` ("@bfloat16+compile") and GRU ``width``."""
+    return f"r-td3{setting}" + ("" if width == PAPER_WIDTH else f":h{width}")
+
+
+def r_td3_label(width: int) -> str:
+    return "robotkit r-td3" + ("" if width == PAPER_WIDTH else f" h{width}")
+
+
 def run_contender(name: str, steps: int, threads: int) -> None:
     rate: Rate | None
     if name == "sb3":
@@ -283,9 +314,17 @@ def run_contender(name: str, steps: int, threads: int) -> None:
     elif name == "sb3-tuned":
         rate = sb3_rate(steps, threads, tuned=True)
     else:
+        name, _, width = name.partition(":h")
         name, _, compiled = name.partition("+")
         algo, _, precision = name.partition("@")
-        rate = robotkit_rate(algo, steps, threads, precision or "float32", compiled == "compile")
+        rate = robotkit_rate(
+            algo,
+            steps,
+            threads,
+            precision or "float32",
+            compiled == "compile",
+            int(width) if width else PAPER_WIDTH,
+        )
     print("RATE none" if rate is None else f"RATE {rate[0]} {rate[1]} {rate[2]}")
 
 
@@ -307,25 +346,32 @@ def main() -> None:
     parser.add_argument(
         "--only", help="comma-separated contenders to run (e.g. td3@bfloat16+compile,sb3)"
     )
+    parser.add_argument(
+        "--encoder-hidden",
+        default=str(PAPER_WIDTH),
+        help=f"comma-separated GRU widths to run r-td3 with (default {PAPER_WIDTH}, the paper's)",
+    )
     parser.add_argument("--contender", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
+    widths = encoder_widths(args.encoder_hidden)
+    if widths is None:
+        given = args.encoder_hidden
+        parser.error(f"--encoder-hidden takes positive widths such as 128,64, not {given!r}")
     if args.contender:
         run_contender(args.contender, args.steps, args.threads)
         return
 
     print(f"torch {torch.__version__}, {args.threads} thread(s), {args.steps} timed steps each")
-    names = {
-        "td3": "robotkit td3",
-        "r-td3": "robotkit r-td3",
-        "td3@bfloat16": "robotkit td3 bf16",
-        "r-td3@bfloat16": "robotkit r-td3 bf16",
-        "td3@bfloat16+compile": "robotkit td3 bf16 comp",
-        "r-td3@bfloat16+compile": "robotkit r-td3 bf16 comp",
-    }
+    settings = {"": "", "@bfloat16": " bf16", "@bfloat16+compile": " bf16 comp"}
     if args.compile_float32:
-        names |= {"td3+compile": "robotkit td3 comp", "r-td3+compile": "robotkit r-td3 comp"}
+        settings["+compile"] = " comp"
+    names: dict[str, str] = {}
+    for setting, suffix in settings.items():
+        names[f"td3{setting}"] = f"robotkit td3{suffix}"
+        for width in widths:
+            names[r_td3_name(setting, width)] = f"{r_td3_label(width)}{suffix}"
     if not args.no_sb3:
         names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned"}
     if args.only:
@@ -341,18 +387,21 @@ def main() -> None:
     def ratio(a: str, b: str) -> str:
         return f"{rates[a][0] / rates[b][0]:5.2f}x wall, {rates[a][1] / rates[b][1]:5.2f}x CPU"
 
-    for suffix in ("", " comp", " bf16", " bf16 comp"):
-        td3, r_td3 = f"robotkit td3{suffix}", f"robotkit r-td3{suffix}"
-        if td3 not in rates or r_td3 not in rates:
+    for suffix in settings.values():
+        td3 = f"robotkit td3{suffix}"
+        if td3 not in rates:
             continue
         if "SB3 TD3" in rates:
-            print(f"{td3 + ' / SB3 TD3:':37s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
+            print(f"{td3 + ' / SB3 TD3:':40s}{ratio(td3, 'SB3 TD3')}   (target >= 3x)")
         if "SB3 TD3, tuned" in rates:
-            print(f"{td3 + ' / SB3 tuned:':37s}{ratio(td3, 'SB3 TD3, tuned')}")
-        print(f"{r_td3 + ' / td3:':37s}{ratio(r_td3, td3)}   (target >= 0.8x)")
+            print(f"{td3 + ' / SB3 tuned:':40s}{ratio(td3, 'SB3 TD3, tuned')}")
+        for width in widths:
+            r_td3 = f"{r_td3_label(width)}{suffix}"
+            if r_td3 in rates:
+                print(f"{r_td3 + ' / td3:':40s}{ratio(r_td3, td3)}   (target >= 0.8x)")
 
     # what the arithmetic alone allows: the matrix-product limit of both algorithms
-    gflop = {algo: update_gflop(algo) for algo in ("td3", "r-td3")}
+    gflop = {"td3": update_gflop("td3"), "r-td3": update_gflop("r-td3")}
     gflops = product_gflops(args.threads)
     limit = {algo: gflops / work for algo, work in gflop.items()}
     print(
@@ -360,6 +409,9 @@ def main() -> None:
         f"{gflop['r-td3']:.3f} (ratio {gflop['td3'] / gflop['r-td3']:.2f}: what r-td3 / td3 "
         "tends to as both near the limit)"
     )
+    for width in (w for w in widths if w != PAPER_WIDTH):
+        work = update_gflop("r-td3", width)
+        print(f"  {r_td3_label(width)}: {work:.3f} GFLOP (ratio {gflop['td3'] / work:.2f})")
     line = f"float32 products here: {gflops:.0f} GFLOP/s, so at most td3 {limit['td3']:.0f}"
     line += f" and r-td3 {limit['r-td3']:.0f} updates/s"
     if "SB3 TD3" in rates:

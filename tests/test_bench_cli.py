@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from robotkit.cli import main
+from robotkit.robots import get_robot
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,3 +58,25 @@ def test_update_ab_compares_this_checkout_with_a_git_revision() -> None:
     )
     assert refused.returncode == 2
     assert "git could not export 'no-such-revision'" in refused.stderr
+
+
+def test_throughput_runs_r_td3_with_another_encoder_width() -> None:
+    """``--encoder-hidden``: a contender named ``r-td3:hWIDTH`` trains with that GRU width
+    (a short eager run prints its rate); a width that is not a positive number is refused."""
+    pytest.importorskip("torch")
+    bench = [sys.executable, str(REPO / "bench" / "throughput.py")]
+    contender = ["--contender", "r-td3:h16", "--steps", "400"]
+    result = subprocess.run([*bench, *contender], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    steps_per_s, steps_per_cpu_s, encoder_ms = map(float, result.stdout.split()[-3:])
+    assert steps_per_s > 0 and steps_per_cpu_s > 0 and encoder_ms > 0
+    observation_dim = get_robot("pendulum").observation_dim
+    assert f"feature width {observation_dim + 16}" in result.stdout  # observation + GRU output
+    for bad in ("0", "64,wide"):
+        refused = subprocess.run(
+            [*bench, "--encoder-hidden", bad], capture_output=True, text=True, timeout=120
+        )
+        assert refused.returncode == 2
+        assert f"--encoder-hidden takes positive widths such as 128,64, not '{bad}'" in (
+            refused.stderr
+        )
