@@ -202,3 +202,42 @@ def test_numpy_stepper_matches_the_torch_encoder(algo: str) -> None:
         state_np = stepper.observe_action(state_np, action)
         state = encoder.observe_action(state, torch.from_numpy(action).unsqueeze(0))
     assert worst < 1e-5
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_an_agent_loaded_from_another_s_state_keeps_its_own_optimiser_state(algo: str) -> None:
+    """``state_dict`` hands out the live optimiser state; loading it into a second agent and
+    training that one must leave the first agent's Adam moments as they were."""
+    from robotkit.agents.base import Agent
+    from robotkit.train.loop import make_agent
+    from robotkit.train.replay import Batch
+
+    config = TrainConfig(algo=algo, hidden=(16, 16), warmup_steps=0).resolved()
+    agents = [
+        make_agent(config, build_policy(config), np.random.default_rng(seed)) for seed in (0, 1)
+    ]
+    rows, feature_dim = 8, agents[0].policy.encoder.feature_dim
+    generator = torch.Generator().manual_seed(0)
+    features = torch.randn(rows, feature_dim, generator=generator)
+    batch = Batch(
+        features, torch.rand(rows, 1) * 2 - 1, torch.randn(rows, 1), features, torch.zeros(rows, 1)
+    )
+    for step in range(2):
+        agents[0].update(batch, step)
+    agents[1].load_state_dict(agents[0].state_dict())
+
+    def moments(agent: Agent) -> list[torch.Tensor]:
+        optimisers = [p for p in agent.parts.values() if isinstance(p, torch.optim.Optimizer)]
+        return [
+            value.clone()
+            for optimiser in optimisers
+            for state in optimiser.state.values()
+            for value in state.values()
+            if isinstance(value, torch.Tensor)
+        ]
+
+    before = moments(agents[0])
+    for step in range(2, 4):
+        agents[1].update(batch, step)
+    assert any(not torch.equal(a, b) for a, b in zip(before, moments(agents[1]), strict=True))
+    assert all(torch.equal(a, b) for a, b in zip(before, moments(agents[0]), strict=True))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import os
 import subprocess
@@ -110,8 +109,7 @@ def test_calls_that_skip_the_guards_fall_back_to_them_for_a_new_layout() -> None
     for step, batch in enumerate(same_size):  # past Adam's first steps, which move each
         donor.update(batch, step)  # weight by ±lr, so that rounding flips show most there
     for agent in (eager, compiled):
-        # a copy each: torch's Adam keeps the loaded state tensors themselves, not copies
-        agent.load_state_dict(copy.deepcopy(donor.state_dict()))
+        agent.load_state_dict(donor.state_dict())
         torch.manual_seed(8)
         for step, batch in enumerate(same_size[:2]):
             agent.update(batch, step)

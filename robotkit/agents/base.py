@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
@@ -40,8 +41,6 @@ def adam(params: Iterable[Tensor], lr: float) -> torch.optim.Adam:
 
 def frozen_copy(module: ModuleT) -> ModuleT:
     """A deep copy with gradients off (a target network)."""
-    import copy
-
     target = copy.deepcopy(module)
     target.requires_grad_(False)
     return target
@@ -117,7 +116,12 @@ class Agent:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for name, part in self.parts.items():
-            part.load_state_dict(state[name])
+            part_state = state[name]
+            if isinstance(part, torch.optim.Optimizer):
+                # an optimiser keeps the state tensors it is given (``state_dict`` hands out
+                # the live ones): load copies, so that where they came from keeps its own
+                part_state = copy.deepcopy(part_state)
+            part.load_state_dict(part_state)
         self.updates = int(state["updates"])
 
 
