@@ -281,7 +281,7 @@ def median_rate(rates: list[Rate]) -> Rate:
 
 
 def rate_line(label: str, rate: Rate) -> str:
-    line = f"{label:25s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
+    line = f"{label:29s} {rate[0]:7.1f} /s wall  {rate[1]:7.1f} /CPU s"
     if "r-td3" in label:  # the GRU's share of a step, timed in the loop
         share = 100 * rate[2] / (1e3 / rate[0])
         line += f"   GRU step {rate[2] * 1e3:3.0f} us = {share:.1f}% (target <= 2%)"

@@ -22,10 +22,16 @@ def _grads(step: int) -> list[torch.Tensor]:
     return [torch.randn(5, 3, generator=generator), torch.randn(3, generator=generator) * 3]
 
 
+def _transposed_layout(tensor: torch.Tensor) -> torch.Tensor:
+    """The same values, a matrix stored column by column (not contiguous)."""
+    return tensor.t().contiguous().t() if tensor.dim() == 2 else tensor
+
+
 @pytest.mark.parametrize("max_grad_norm", [0.0, 0.1])
 @pytest.mark.parametrize("kernel", ["fused", "foreach"])  # eager; foreach is what compiles
+@pytest.mark.parametrize("layout", ["contiguous", "transposed"])  # the gradients' layout
 def test_adam_step_equals_torch_adam(
-    max_grad_norm: float, kernel: str, monkeypatch: pytest.MonkeyPatch
+    max_grad_norm: float, kernel: str, layout: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     if kernel == "foreach":
         monkeypatch.setattr(adam, "_FUSED", None)
@@ -44,7 +50,11 @@ def test_adam_step_equals_torch_adam(
             torch.nn.utils.clip_grad_norm_(theirs, max_grad_norm)
         reference.step()
         with torch.no_grad():
-            adam_step([p.detach() for p in mine], state, _grads(step), settings)
+            grads = _grads(step)
+            if layout == "transposed":  # torch's fused CPU kernel reads them as if contiguous
+                grads = [_transposed_layout(grad) for grad in grads]
+                assert not grads[0].is_contiguous()
+            adam_step([p.detach() for p in mine], state, grads, settings)
     for a, b in zip(mine, theirs, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
     assert not torch.equal(mine[0], torch.nn.Parameter(_params(0)[0]))  # it moved

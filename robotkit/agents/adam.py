@@ -101,7 +101,9 @@ def adam_step(
     if _FUSED is not None and not torch.compiler.is_compiling():
         _FUSED(
             params,
-            grads,
+            # the CPU kernel walks every tensor's memory in order, as if it were contiguous
+            # (torch 2.13 checks nothing): a gradient laid out otherwise took wrong steps
+            [grad if grad.is_contiguous() else grad.contiguous() for grad in grads],
             state.exp_avgs,
             state.exp_avg_sqs,
             [],
