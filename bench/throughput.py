@@ -30,7 +30,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -185,29 +185,50 @@ def synthetic_replay(feature_dim: int, action_dim: int, rng: np.random.Generator
     return replay
 
 
-def update_timing(
-    algo: str, updates: int, threads: int, precision: str = "float32", compile_update: bool = False
-) -> np.ndarray:
-    """Times (ms) of ``updates`` single updates on a filled replay."""
+class UpdateVariant(NamedTuple):
+    """One configuration of :func:`update_timings`."""
+
+    algo: str
+    precision: str = "float32"
+    compile_update: bool = False
+    encoder_hidden: int = PAPER_WIDTH
+
+
+def update_timings(
+    variants: dict[str, UpdateVariant], updates: int, threads: int, chunk: int = 50
+) -> dict[str, np.ndarray]:
+    """Times (ms) of ``updates`` single updates of every variant (label → variant), each on
+    a filled replay of its own width, all in this process in turns of ``chunk`` updates
+    (forward and backward in turn), so that a drifting machine slows all of them alike."""
     from robotkit.agents.policy import build_policy
     from robotkit.train.loop import make_agent
 
     torch.set_num_threads(threads)
-    config = TrainConfig(
-        algo=algo, matmul_precision=precision, compile_update=compile_update
-    ).resolved()
-    policy = build_policy(config)
-    rng = np.random.default_rng(0)
-    agent = make_agent(config, policy, rng)
-    replay = synthetic_replay(policy.encoder.feature_dim, policy.action_dim, rng)
-    for step in range(50):
-        agent.update(replay.sample(256, rng), step)
-    times = np.empty(updates)
-    for step in range(updates):
-        start = time.perf_counter()
-        agent.update(replay.sample(256, rng), step)
-        times[step] = time.perf_counter() - start
-    return times * 1e3
+    agents, batches = {}, {}
+    for label, variant in variants.items():
+        config = TrainConfig(
+            algo=variant.algo,
+            matmul_precision=variant.precision,
+            compile_update=variant.compile_update,
+            encoder_hidden=variant.encoder_hidden,
+        ).resolved()
+        policy = build_policy(config)
+        rng = np.random.default_rng(0)
+        agents[label] = make_agent(config, policy, rng)
+        replay = synthetic_replay(policy.encoder.feature_dim, policy.action_dim, rng)
+        batches[label] = [replay.sample(256, rng) for _ in range(50)]
+        for step in range(50):  # compiles a compiled update, warms the allocator
+            agents[label].update(batches[label][step], step)
+    times = {label: np.full(updates, np.nan) for label in variants}
+    labels = list(variants)
+    for turn, first in enumerate(range(0, updates, chunk)):
+        for label in labels if turn % 2 == 0 else labels[::-1]:
+            agent, its_batches = agents[label], batches[label]
+            for step in range(first, min(first + chunk, updates)):
+                start = time.perf_counter()
+                agent.update(its_batches[step % 50], step)
+                times[label][step] = time.perf_counter() - start
+    return {label: taken * 1e3 for label, taken in times.items()}
 
 
 def update_gflop(algo: str, encoder_hidden: int = PAPER_WIDTH) -> float:
@@ -304,7 +325,8 @@ def r_td3_name(setting: str, width: int) -> str:
 
 
 def r_td3_label(width: int) -> str:
-    return "robotkit r-td3" + ("" if width == PAPER_WIDTH else f" h{width}")
+    """ "r-td3", or "r-td3 hWIDTH" for another GRU width."""
+    return "r-td3" + ("" if width == PAPER_WIDTH else f" h{width}")
 
 
 def run_contender(name: str, steps: int, threads: int) -> None:
@@ -353,8 +375,8 @@ def main() -> None:
     )
     parser.add_argument("--contender", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.repeats < 1:
-        parser.error("--repeats must be at least 1")
+    if args.repeats < 1 or args.updates < 1:
+        parser.error("--repeats and --updates must be at least 1")
     widths = encoder_widths(args.encoder_hidden)
     if widths is None:
         given = args.encoder_hidden
@@ -371,7 +393,7 @@ def main() -> None:
     for setting, suffix in settings.items():
         names[f"td3{setting}"] = f"robotkit td3{suffix}"
         for width in widths:
-            names[r_td3_name(setting, width)] = f"{r_td3_label(width)}{suffix}"
+            names[r_td3_name(setting, width)] = f"robotkit {r_td3_label(width)}{suffix}"
     if not args.no_sb3:
         names |= {"sb3": "SB3 TD3", "sb3-tuned": "SB3 TD3, tuned"}
     if args.only:
@@ -396,7 +418,7 @@ def main() -> None:
         if "SB3 TD3, tuned" in rates:
             print(f"{td3 + ' / SB3 tuned:':40s}{ratio(td3, 'SB3 TD3, tuned')}")
         for width in widths:
-            r_td3 = f"{r_td3_label(width)}{suffix}"
+            r_td3 = f"robotkit {r_td3_label(width)}{suffix}"
             if r_td3 in rates:
                 print(f"{r_td3 + ' / td3:':40s}{ratio(r_td3, td3)}   (target >= 0.8x)")
 
@@ -423,15 +445,25 @@ def main() -> None:
     tune_allocator()
     flush_denormals()
     period_ms = get_robot("pendulum").control_period_s * 1e3
-    timed = [("td3", "float32", False), ("r-td3", "float32", False), ("td3", "bfloat16", False)]
-    timed += [("td3", "bfloat16", True), ("r-td3", "bfloat16", True)]
-    for algo, precision, compile_update in timed:
-        times = update_timing(algo, args.updates, args.threads, precision, compile_update)
-        print(
-            f"{algo:6s} {precision:8s}{' compiled' if compile_update else '         '} "
-            f"update: p50 {np.percentile(times, 50):6.2f} ms, "
-            f"p99 {np.percentile(times, 99):6.2f} ms (control period {period_ms:.0f} ms)"
+    variants = {
+        "td3": UpdateVariant("td3"),
+        "r-td3": UpdateVariant("r-td3"),
+        "td3 bf16": UpdateVariant("td3", "bfloat16"),
+        "td3 bf16 comp": UpdateVariant("td3", "bfloat16", True),
+    }
+    for width in widths:
+        variants[f"{r_td3_label(width)} bf16 comp"] = UpdateVariant(
+            "r-td3", "bfloat16", True, width
         )
+    times = update_timings(variants, args.updates, args.threads)
+    print(f"one update, {args.updates} of each in turns of 50 (control period {period_ms:.0f} ms):")
+    for label, taken in times.items():
+        line = f"  {label:22s} p50 {np.percentile(taken, 50):6.2f} ms, "
+        line += f"p99 {np.percentile(taken, 99):6.2f} ms"
+        if label.startswith("r-td3") and label.endswith("bf16 comp"):
+            ratio = np.median(times["td3 bf16 comp"]) / np.median(taken)
+            line += f"   td3's p50 / this: {ratio:.2f}"
+        print(line)
 
 
 if __name__ == "__main__":

@@ -80,3 +80,22 @@ def test_throughput_runs_r_td3_with_another_encoder_width() -> None:
         assert f"--encoder-hidden takes positive widths such as 128,64, not '{bad}'" in (
             refused.stderr
         )
+
+
+def test_update_timings_time_every_update_of_every_variant_in_turns() -> None:
+    """Each variant gets all its updates timed (none left out by the turns of ``chunk``)."""
+    pytest.importorskip("torch")
+    sys.path.insert(0, str(REPO / "bench"))
+    try:
+        import throughput
+    finally:
+        sys.path.remove(str(REPO / "bench"))
+    variants = {
+        "td3": throughput.UpdateVariant("td3"),
+        "r-td3 h16": throughput.UpdateVariant("r-td3", encoder_hidden=16),
+    }
+    times = throughput.update_timings(variants, updates=30, threads=1, chunk=7)
+    assert set(times) == set(variants)
+    for taken in times.values():
+        assert taken.shape == (30,)
+        assert (taken > 0).all()  # NaN where an update was never timed
