@@ -7,7 +7,8 @@ default), with ``--matmul-precision bfloat16`` (hidden layers' products in bfloa
 CPUs with AMX or AVX512-BF16 do several times faster), and with bfloat16 and ``--compile``
 (the update compiled by torch.compile; ``--compile-float32`` adds compiled float32). Also:
 the GRU step's share of one env step (timed inside the loop), and the p50/p99 of one
-update against the pendulum's 60 ms control period.
+update against the pendulum's 60 ms control period (every configuration in one process, in
+turns, so that their times compare).
 
     python bench/throughput.py                  # a few thousand steps each (~5-8 min)
     python bench/throughput.py --steps 20000    # longer, steadier figures
@@ -325,7 +326,7 @@ def r_td3_name(setting: str, width: int) -> str:
 
 
 def r_td3_label(width: int) -> str:
-    """ "r-td3", or "r-td3 hWIDTH" for another GRU width."""
+    """The label of r-td3 with GRU ``width``: r-td3, or r-td3 hWIDTH for another width."""
     return "r-td3" + ("" if width == PAPER_WIDTH else f" h{width}")
 
 
