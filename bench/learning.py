@@ -4,6 +4,7 @@ discrete twin), several seeds, printed like the paper's Table I.
     python bench/learning.py                                   # 7 algorithms x 3 seeds
     python bench/learning.py --steps 20000 --seeds 0 --algos td3 r-td3   # a quick look
     python bench/learning.py --algos dqn r-dqn                 # the discrete pendulum
+    python bench/learning.py --algos r-td3 --encoder-hidden 128 64 32   # GRU widths
     python bench/learning.py --out runs/bench && robotkit plot runs/bench/* -o curves.png
 
 For each algorithm: the final evaluation's mean return (10 episodes without exploration)
@@ -19,10 +20,12 @@ import math
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 import robotkit  # noqa: F401 - registers the envs
+from robotkit.agents.registry import get_algo
 from robotkit.robots import get_robot
 from robotkit.train.config import TrainConfig
 from robotkit.train.loop import train
@@ -31,7 +34,19 @@ from robotkit.train.rundir import RunDir
 DEFAULT_ALGOS = ("r-td3", "ra-td3", "td3", "stack-td3", "sac", "dqn", "r-dqn")
 
 
-def summarise(run_dirs: list[Path], solved: float) -> dict[str, object]:
+class Summary(NamedTuple):
+    """One table row, over the seeds' runs."""
+
+    final_mean: float
+    final_std: float
+    best: float
+    solved_runs: int
+    runs: int
+    steps_to_solve: float
+    """Mean over the runs that solved it; NaN where none did."""
+
+
+def summarise(run_dirs: list[Path], solved: float) -> Summary:
     finals, bests, solved_at = [], [], []
     for run_dir in run_dirs:
         rows = RunDir.open(run_dir).read_metrics()
@@ -43,12 +58,26 @@ def summarise(run_dirs: list[Path], solved: float) -> dict[str, object]:
         first = next((s for s, v in evals if v >= solved), None)
         if first is not None:
             solved_at.append(first)
-    return {
-        "final": (float(np.mean(finals)), float(np.std(finals))) if finals else (math.nan, 0.0),
-        "best": float(np.mean(bests)) if bests else math.nan,
-        "solved": (len(solved_at), len(run_dirs)),
-        "steps_to_solve": float(np.mean(solved_at)) if solved_at else math.nan,
-    }
+    return Summary(
+        final_mean=float(np.mean(finals)) if finals else math.nan,
+        final_std=float(np.std(finals)) if finals else 0.0,
+        best=float(np.mean(bests)) if bests else math.nan,
+        solved_runs=len(solved_at),
+        runs=len(run_dirs),
+        steps_to_solve=float(np.mean(solved_at)) if solved_at else math.nan,
+    )
+
+
+def rows_to_run(algos: list[str], widths: list[int]) -> list[tuple[str, int | None]]:
+    """(algorithm, GRU width) per table row: one row per width for the algorithms with a GRU
+    encoder (R-, RA-), one row (width None) for the others."""
+    rows: list[tuple[str, int | None]] = []
+    for algo in algos:
+        if get_algo(algo).encoder.startswith("gru"):
+            rows += [(algo, width) for width in widths]
+        else:
+            rows.append((algo, None))
+    return rows
 
 
 def main() -> None:
@@ -61,7 +90,16 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="keep the runs here")
+    parser.add_argument(
+        "--encoder-hidden",
+        nargs="+",
+        type=int,
+        default=[TrainConfig().encoder_hidden],
+        help="GRU widths to train R-/RA- algorithms with, each a row of its own",
+    )
     args = parser.parse_args()
+    if min(args.encoder_hidden) < 1:
+        parser.error("--encoder-hidden widths must be at least 1")
 
     out = args.out or Path(tempfile.mkdtemp(prefix="robotkit-learning-"))
     solved = get_robot("pendulum").solved_return
@@ -71,12 +109,14 @@ def main() -> None:
         f"{args.eval_interval:,} steps x {args.eval_episodes} episodes; runs in {out}"
     )
     results = {}
-    for algo in args.algos:
+    for algo, width in rows_to_run(args.algos, args.encoder_hidden):
+        name = algo if width is None else f"{algo} h{width}"
         run_dirs = []
         for seed in args.seeds:
-            run_dir = out / f"pendulum-{algo}-seed{seed}"
+            run_dir = out / f"pendulum-{name.replace(' ', '-')}-seed{seed}"
             config = TrainConfig(
                 algo=algo,
+                encoder_hidden=width or TrainConfig().encoder_hidden,
                 steps=args.steps,
                 seed=seed,
                 warmup_steps=args.warmup_steps,
@@ -89,27 +129,25 @@ def main() -> None:
             start = time.perf_counter()
             result = train(config, run_dir)
             print(
-                f"  {algo} seed {seed}: final eval {result.last_eval_mean:9.1f} "
+                f"  {name} seed {seed}: final eval {result.last_eval_mean:9.1f} "
                 f"({time.perf_counter() - start:.0f} s)",
                 flush=True,
             )
             run_dirs.append(run_dir)
-        results[algo] = summarise(run_dirs, solved)
+        results[name] = summarise(run_dirs, solved)
 
     print()
     print(
-        f"{'algorithm':10s} | {'final eval (mean ± std over seeds)':>34s} | {'best':>8s} |"
+        f"{'algorithm':14s} | {'final eval (mean ± std over seeds)':>34s} | {'best':>8s} |"
         f" solved | steps until solved"
     )
-    print("-" * 90)
-    for algo, r in results.items():
-        mean, std = r["final"]  # type: ignore[misc]
-        count, total = r["solved"]  # type: ignore[misc]
-        steps = r["steps_to_solve"]
-        solved_text = "—" if math.isnan(steps) else f"{steps:,.0f}"  # type: ignore[arg-type]
+    print("-" * 94)
+    for name, row in results.items():
+        steps = row.steps_to_solve
+        solved_text = "—" if math.isnan(steps) else f"{steps:,.0f}"
         print(
-            f"{algo:10s} | {mean:22.1f} ± {std:9.1f} | {r['best']:8.1f} | "
-            f"{count}/{total}    | {solved_text}"
+            f"{name:14s} | {row.final_mean:22.1f} ± {row.final_std:9.1f} | {row.best:8.1f} | "
+            f"{row.solved_runs}/{row.runs}    | {solved_text}"
         )
 
 

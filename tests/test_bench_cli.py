@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -99,3 +100,28 @@ def test_update_timings_time_every_update_of_every_variant_in_turns() -> None:
     for taken in times.values():
         assert taken.shape == (30,)
         assert (taken > 0).all()  # NaN where an update was never timed
+
+
+def test_learning_trains_a_row_per_gru_width(tmp_path: Path) -> None:
+    """``bench/learning.py --encoder-hidden``: one row (and run) per width for R- algorithms,
+    one for the others; each run's config holds its width."""
+    pytest.importorskip("torch")
+    command = [sys.executable, str(REPO / "bench" / "learning.py"), "--algos", "td3", "r-td3"]
+    command += ["--encoder-hidden", "16", "8", "--seeds", "0", "--steps", "400"]
+    command += ["--warmup-steps", "300", "--eval-interval", "400", "--eval-episodes", "1"]
+    result = subprocess.run(
+        [*command, "--out", str(tmp_path)], capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr
+    rows = [line.split("|")[0].strip() for line in result.stdout.splitlines() if "|" in line]
+    assert rows[1:] == ["td3", "r-td3 h16", "r-td3 h8"]  # after the header
+    for width in (16, 8):
+        config = json.loads(
+            (tmp_path / f"pendulum-r-td3-h{width}-seed0" / "config.json").read_text()
+        )
+        assert config["encoder_hidden"] == width
+    refused = subprocess.run(
+        [*command[:2], "--encoder-hidden", "0"], capture_output=True, text=True, timeout=120
+    )
+    assert refused.returncode == 2
+    assert "--encoder-hidden widths must be at least 1" in refused.stderr
