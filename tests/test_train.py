@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -299,3 +300,26 @@ def test_bfloat16_products_train_and_are_recorded(tmp_path: Path) -> None:
         tiny("td3", matmul_precision="float16").resolved()
     with pytest.raises(ValueError, match="implemented for the TD3 family"):
         tiny("sac", matmul_precision="bfloat16").resolved()
+
+
+def test_resume_accepts_the_run_s_own_options(trained: dict[str, Path], tmp_path: Path) -> None:
+    """The command line that started a run, with --resume added, resumes it; an option whose
+    value differs from the run's is refused and the run's value named."""
+    run_dir = tmp_path / "td3"
+    shutil.copytree(trained["td3"], run_dir)
+    runner = CliRunner()
+    same = ["--batch-size", "32", "--hidden", "32,32", "--seed", "0", "--warmup-steps", "100"]
+    start = ["train", "pendulum", "--algo", "td3", *same, "--run-dir", str(run_dir)]
+    resumed = runner.invoke(main, [*start, "--resume", "--steps", "360", "--quiet"])
+    assert resumed.exit_code == 0, resumed.output
+    assert _checkpoint_step(run_dir) == 360
+    other = ["train", "pendulum", "--batch-size", "64", "--hidden", "32,32"]
+    changed = runner.invoke(main, [*other, "--run-dir", str(run_dir), "--resume", "--steps", "400"])
+    assert changed.exit_code == 1
+    assert "--batch-size cannot change on --resume (the run has batch_size=32;" in changed.output
+    assert _checkpoint_step(run_dir) == 360  # nothing ran
+
+
+def _checkpoint_step(run_dir: Path) -> int:
+    latest = RunDir.open(run_dir).checkpoint_path("latest")
+    return int(json.loads((latest / "state.json").read_text())["step"])

@@ -75,6 +75,23 @@ _SHAPING = {
 }
 
 
+def _refuse_changes(stored: Any, given: dict[str, Any]) -> None:
+    """ValueError naming the options in ``given`` (option name → value) whose value differs
+    from the run's ``stored`` config: the same command line with --resume added is fine."""
+    changed = {
+        name: getattr(stored, _SHAPING.get(name, name))
+        for name, value in given.items()
+        if value != getattr(stored, _SHAPING.get(name, name))
+    }
+    if changed:
+        names = ", ".join("--" + name.replace("_", "-") for name in changed)
+        runs = ", ".join(f"{_SHAPING.get(n, n)}={v!r}" for n, v in changed.items())
+        raise ValueError(
+            f"{names} cannot change on --resume (the run has {runs}; only --steps and "
+            "--device may change)"
+        )
+
+
 @click.command()
 @click.argument("robot", type=click.Choice(robot_names()))
 @click.option(
@@ -201,13 +218,8 @@ def train(
         if resume:
             if run_dir is None:
                 raise ValueError("--resume needs --run-dir")
-            if given or seed is not None:
-                names = ", ".join(
-                    "--" + n.replace("_", "-")
-                    for n in [*given, *(["seed"] if seed is not None else [])]
-                )
-                raise ValueError(f"{names} cannot change on --resume (only --steps and --device)")
             stored = RunDir.open(run_dir).config
+            _refuse_changes(stored, {**given, **({"seed": seed} if seed is not None else {})})
             algo = algo or stored.algo
             if (stored.robot, stored.algo) != (robot, algo):
                 raise ValueError(
