@@ -88,7 +88,7 @@ def _refuse_changes(stored: Any, given: dict[str, Any]) -> None:
         runs = ", ".join(f"{_SHAPING.get(n, n)}={v!r}" for n, v in changed.items())
         raise ValueError(
             f"{names} cannot change on --resume (the run has {runs}; only --steps and "
-            "--device may change)"
+            "--device and --compile may change)"
         )
 
 
