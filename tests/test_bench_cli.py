@@ -23,9 +23,14 @@ def test_bench_lists_the_benchmarks() -> None:
     assert {"env-speed", "throughput", "inference", "transport"} <= set(names)
 
 
-def test_bench_runs_one_and_passes_its_options() -> None:
-    result = CliRunner().invoke(main, ["bench", "env-speed", "--help"])
+def test_bench_runs_one_and_passes_its_options(capfd: pytest.CaptureFixture[str]) -> None:
+    """Everything after NAME goes to the benchmark, --help too (its options, not ours)."""
+    result = CliRunner().invoke(main, ["bench", "throughput", "--help"])
     assert result.exit_code == 0, result.output
+    assert "--encoder-hidden" in capfd.readouterr().out  # printed by bench/throughput.py
+    own = CliRunner().invoke(main, ["bench", "--help"])
+    assert own.exit_code == 0
+    assert "Run benchmark NAME" in own.output
 
 
 def test_unknown_bench_is_a_one_line_error() -> None:

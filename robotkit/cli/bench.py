@@ -18,15 +18,24 @@ def bench_names() -> list[str]:
     return sorted(path.stem.replace("_", "-") for path in BENCH_DIR.glob("*.py"))
 
 
-@click.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+# no --help of its own: ``robotkit bench NAME --help`` shows the benchmark's options
+@click.command(
+    context_settings={"ignore_unknown_options": True, "allow_extra_args": True},
+    add_help_option=False,
+)
 @click.argument("name", required=False)
 @click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def bench(name: str | None, args: tuple[str, ...]) -> None:
-    """Run benchmark NAME (ARGS go to it); without NAME, list them.
+@click.pass_context
+def bench(ctx: click.Context, name: str | None, args: tuple[str, ...]) -> None:
+    """Run benchmark NAME (ARGS go to it; NAME --help shows its options); without NAME,
+    list them.
 
     The benchmarks live in the source checkout's bench/ folder (not in the wheel) and print
     their figures beside the reference they are measured against.
     """
+    if name in ("--help", "-h"):
+        click.echo(ctx.get_help())
+        return
     names = bench_names()
     if not names:
         raise click.ClickException(
