@@ -7,12 +7,15 @@ import dataclasses
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from robotkit.agents.registry import ALGORITHMS, get_algo
 from robotkit.robots import get_robot, robot_names
+
+if TYPE_CHECKING:  # imported inside the command, as its other training imports are
+    from robotkit.train.config import TrainConfig
 
 
 def _need_torch() -> None:
@@ -75,20 +78,19 @@ _SHAPING = {
 }
 
 
-def _refuse_changes(stored: Any, given: dict[str, Any]) -> None:
+def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     """ValueError naming the options in ``given`` (option name → value) whose value differs
     from the run's ``stored`` config: the same command line with --resume added is fine."""
-    changed = {
-        name: getattr(stored, _SHAPING.get(name, name))
-        for name, value in given.items()
-        if value != getattr(stored, _SHAPING.get(name, name))
-    }
+    changed: dict[str, str] = {}  # option → the run's field=value
+    for name, value in given.items():
+        field = _SHAPING.get(name, name)
+        if value != getattr(stored, field):
+            changed[name] = f"{field}={getattr(stored, field)!r}"
     if changed:
         names = ", ".join("--" + name.replace("_", "-") for name in changed)
-        runs = ", ".join(f"{_SHAPING.get(n, n)}={v!r}" for n, v in changed.items())
         raise ValueError(
-            f"{names} cannot change on --resume (the run has {runs}; only --steps and "
-            "--device and --compile may change)"
+            f"{names} cannot change on --resume (the run has {', '.join(changed.values())}; "
+            "only --steps, --device and --compile may change)"
         )
 
 
@@ -219,12 +221,12 @@ def train(
             if run_dir is None:
                 raise ValueError("--resume needs --run-dir")
             stored = RunDir.open(run_dir).config
-            _refuse_changes(stored, {**given, **({"seed": seed} if seed is not None else {})})
             algo = algo or stored.algo
             if (stored.robot, stored.algo) != (robot, algo):
                 raise ValueError(
                     f"{run_dir} is a {stored.robot} {stored.algo} run, not {robot} {algo}"
                 )
+            _refuse_changes(stored, {**given, **({"seed": seed} if seed is not None else {})})
             config = dataclasses.replace(
                 stored,
                 steps=steps or stored.steps,
