@@ -41,7 +41,7 @@ from robotkit.agents.encoder import NumpyStepper
 from robotkit.robots import get_robot
 from robotkit.train.config import TrainConfig
 from robotkit.train.loop import Progress, Trainer
-from robotkit.train.replay import ReplayBuffer
+from robotkit.train.replay import Batch, ReplayBuffer
 
 WARMUP = 256
 """Random steps before the first update (one batch), for every contender."""
@@ -186,6 +186,15 @@ def synthetic_replay(feature_dim: int, action_dim: int, rng: np.random.Generator
     return replay
 
 
+def synthetic_batches(
+    feature_dim: int, action_dim: int, rng: np.random.Generator, count: int = 50
+) -> list[Batch]:
+    """``count`` batches of 256 from a :func:`synthetic_replay`, drawn with ``rng``: what an
+    update is timed on (sampling it anew each time would time the replay too)."""
+    replay = synthetic_replay(feature_dim, action_dim, rng)
+    return [replay.sample(256, rng) for _ in range(count)]
+
+
 class UpdateVariant(NamedTuple):
     """One configuration of :func:`update_timings`."""
 
@@ -216,10 +225,9 @@ def update_timings(
         policy = build_policy(config)
         rng = np.random.default_rng(0)
         agents[label] = make_agent(config, policy, rng)
-        replay = synthetic_replay(policy.encoder.feature_dim, policy.action_dim, rng)
-        batches[label] = [replay.sample(256, rng) for _ in range(50)]
-        for step in range(50):  # compiles a compiled update, warms the allocator
-            agents[label].update(batches[label][step], step)
+        batches[label] = synthetic_batches(policy.encoder.feature_dim, policy.action_dim, rng)
+        for step, batch in enumerate(batches[label]):  # compiles, warms the allocator
+            agents[label].update(batch, step)
     times = {label: np.full(updates, np.nan) for label in variants}
     labels = list(variants)
     for turn, first in enumerate(range(0, updates, chunk)):
@@ -227,7 +235,7 @@ def update_timings(
             agent, its_batches = agents[label], batches[label]
             for step in range(first, min(first + chunk, updates)):
                 start = time.perf_counter()
-                agent.update(its_batches[step % 50], step)
+                agent.update(its_batches[step % len(its_batches)], step)
                 times[label][step] = time.perf_counter() - start
     return {label: taken * 1e3 for label, taken in times.items()}
 
@@ -239,7 +247,6 @@ def update_gflop(algo: str, encoder_hidden: int = PAPER_WIDTH) -> float:
 
     from robotkit.agents.policy import build_policy
     from robotkit.train.loop import make_agent
-    from robotkit.train.replay import Batch
 
     config = TrainConfig(algo=algo, encoder_hidden=encoder_hidden).resolved()
     assert config.batch_size is not None and config.policy_delay == 2

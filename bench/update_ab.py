@@ -78,12 +78,10 @@ def build(package: str, args: argparse.Namespace) -> Any:
 
 def batches_for(agent: Any) -> list[Any]:
     """50 batches of this checkout's synthetic replay, which both versions update on."""
-    from throughput import synthetic_replay  # bench/, beside this script
+    from throughput import synthetic_batches  # bench/, beside this script
 
     rng = np.random.default_rng(0)
-    policy = agent.policy
-    replay = synthetic_replay(policy.encoder.feature_dim, policy.action_dim, rng)
-    return [replay.sample(256, rng) for _ in range(50)]
+    return synthetic_batches(agent.policy.encoder.feature_dim, agent.policy.action_dim, rng)
 
 
 def chunk_ms(agent: Any, batches: list[Any], updates: int, first: int) -> float:
