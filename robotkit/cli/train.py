@@ -84,8 +84,9 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     changed: dict[str, str] = {}  # option → the run's field=value
     for name, value in given.items():
         field = _SHAPING.get(name, name)
-        if value != getattr(stored, field):
-            changed[name] = f"{field}={getattr(stored, field)!r}"
+        recorded = getattr(stored, field)
+        if value != recorded:
+            changed[name] = f"{field}={recorded!r}"
     if changed:
         names = ", ".join("--" + name.replace("_", "-") for name in changed)
         raise ValueError(
