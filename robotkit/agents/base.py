@@ -12,8 +12,10 @@ import torch
 from torch import Tensor, nn
 
 from robotkit.agents.batch import Batch
+from robotkit.agents.exploration import NoiseProcess, make_noise
 from robotkit.agents.policy import TorchPolicy
 from robotkit.agents.settings import AgentSettings
+from robotkit.robots import get_robot
 
 ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
@@ -64,6 +66,13 @@ class Agent:
         # sums in place costs several), and the counts are plain ints
         self._loss_sums = [torch.zeros(()) for _ in self.loss_names]
         self._loss_counts = [0 for _ in self.loss_names]
+        self.exploration: NoiseProcess | None = None
+        """The noise :meth:`explore` adds (TD3, DDPG), reset at each episode's start."""
+
+    def start_episode(self) -> None:
+        """The loop starts a new episode (coloured exploration noise starts afresh)."""
+        if self.exploration is not None:
+            self.exploration.reset()
 
     # -- what a subclass writes ---------------------------------------------------------------
 
@@ -133,15 +142,20 @@ class Agent:
         self.updates = int(state["updates"])
 
 
-def gaussian_explore(
-    actor: Callable[[np.ndarray], np.ndarray],
-    feature: Tensor,
-    noise: float,
-    rng: np.random.Generator,
+def exploration_for(
+    config: AgentSettings, action_dim: int, rng: np.random.Generator
+) -> NoiseProcess:
+    """The exploration noise ``config`` asks for (its kind and per-step std), drawing from
+    ``rng``; pink noise makes one sequence per episode of the robot's length."""
+    episode_steps = get_robot(config.robot).max_episode_steps
+    return make_noise(config.exploration, config.exploration_noise, action_dim, rng, episode_steps)
+
+
+def noisy_action(
+    actor: Callable[[np.ndarray], np.ndarray], feature: Tensor, noise: NoiseProcess
 ) -> np.ndarray:
-    """π(feature) plus N(0, noise²) per dimension, clipped to [-1, 1] (TD3, DDPG); π is
+    """π(feature) plus one step of ``noise``, clipped to [-1, 1] (TD3, DDPG); π is
     ``actor`` on the feature's one row (a :class:`~robotkit.agents.fast.numpy_actor.NumpyActor`)."""
     action = actor(feature.numpy()[0])
-    action = action + rng.normal(0.0, noise, size=action.shape).astype(np.float32)
-    clipped: np.ndarray = np.clip(action, -1.0, 1.0)
+    clipped: np.ndarray = np.clip(action + noise.sample(), -1.0, 1.0)
     return clipped

@@ -7,8 +7,16 @@ import torch
 import torch.nn.functional as F  # noqa: N812 - the PyTorch convention
 from torch import Tensor
 
-from robotkit.agents.base import Agent, adam, frozen_copy, gaussian_explore, polyak_update
+from robotkit.agents.base import (
+    Agent,
+    adam,
+    exploration_for,
+    frozen_copy,
+    noisy_action,
+    polyak_update,
+)
 from robotkit.agents.batch import Batch
+from robotkit.agents.exploration import NoiseProcess
 from robotkit.agents.fast.gradients import linear_layers
 from robotkit.agents.fast.numpy_actor import NumpyActor
 from robotkit.agents.networks import QCritic, first_linear, init_first_layer
@@ -23,6 +31,7 @@ class DDPG(Agent):
 
     def __init__(self, config: AgentSettings, policy: TorchPolicy, rng: np.random.Generator):
         super().__init__(config, policy, rng)
+        self.exploration: NoiseProcess = exploration_for(config, policy.action_dim, rng)
         assert config.learning_rate is not None
         self.actor = policy.actor
         self.critic = QCritic(policy.encoder.feature_dim, policy.action_dim, config.hidden)
@@ -47,7 +56,7 @@ class DDPG(Agent):
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
         """π(feature) plus N(0, σ²), clipped to [-1, 1]; π in numpy (:class:`NumpyActor`)."""
-        return gaussian_explore(self._acting, feature, self.config.exploration_noise, self.rng)
+        return noisy_action(self._acting, feature, self.exploration)
 
     def update(self, batch: Batch, step: int) -> None:
         c = self.config

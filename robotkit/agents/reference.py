@@ -22,8 +22,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from robotkit.agents.base import Agent, gaussian_explore
+from robotkit.agents.base import Agent, exploration_for, noisy_action
 from robotkit.agents.batch import Batch
+from robotkit.agents.exploration import NoiseProcess
 from robotkit.agents.networks import init_first_layer, mlp
 from robotkit.agents.policy import TorchPolicy
 from robotkit.agents.settings import AgentSettings
@@ -231,6 +232,7 @@ class ReferenceTD3Agent(Agent):
 
     def __init__(self, config: AgentSettings, policy: TorchPolicy, rng: np.random.Generator):
         super().__init__(config, policy, rng)
+        self.exploration: NoiseProcess = exploration_for(config, policy.action_dim, rng)
         from robotkit.agents.fast.gradients import TwinQCritic
 
         stacked = TwinQCritic(policy.encoder.feature_dim, policy.action_dim, config.hidden)
@@ -251,7 +253,7 @@ class ReferenceTD3Agent(Agent):
         }
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
-        return gaussian_explore(self._act, feature, self.config.exploration_noise, self.rng)
+        return noisy_action(self._act, feature, self.exploration)
 
     def _act(self, row: np.ndarray) -> np.ndarray:
         with torch.no_grad():

@@ -12,8 +12,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robotkit.agents.base import Agent, frozen_copy, gaussian_explore, polyak_update
+from robotkit.agents.base import Agent, exploration_for, frozen_copy, noisy_action, polyak_update
 from robotkit.agents.batch import Batch
+from robotkit.agents.exploration import NoiseProcess
 from robotkit.agents.fast.adam import AdamSettings, AdamTensors, adam_step, adam_tensors
 from robotkit.agents.fast.compiled import CompiledStep, CompileProbe, UpdateCompileError
 from robotkit.agents.fast.gradients import (
@@ -151,6 +152,7 @@ class TD3(Agent):
 
     def __init__(self, config: AgentSettings, policy: TorchPolicy, rng: np.random.Generator):
         super().__init__(config, policy, rng)
+        self.exploration: NoiseProcess = exploration_for(config, policy.action_dim, rng)
         feature_dim, action_dim = policy.encoder.feature_dim, policy.action_dim
         assert config.learning_rate is not None
         self.actor = policy.actor
@@ -219,7 +221,7 @@ class TD3(Agent):
 
     def explore(self, feature: Tensor, step: int) -> np.ndarray:
         """π(feature) plus N(0, σ²), clipped to [-1, 1]; π in numpy (:class:`NumpyActor`)."""
-        return gaussian_explore(self._acting, feature, self.config.exploration_noise, self.rng)
+        return noisy_action(self._acting, feature, self.exploration)
 
     def update(self, batch: Batch, step: int) -> None:
         delayed = (self.updates + 1) % self.config.policy_delay == 0

@@ -141,6 +141,9 @@ _SHAPING = {
     "learner": "learner",
     "seed_replay": "seed_replay",
     "fast_path": "fast_path",
+    "gamma": "gamma",
+    "exploration_noise": "exploration",
+    "exploration_std": "exploration_noise",
 }
 
 
@@ -282,6 +285,25 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     callback=lambda ctx, param, value: None if value is None else value == "on",
     help="TD3 family: the hand-written fused update, or its autograd reference "
     "(float32, slower) [on].",
+)
+@click.option(
+    "--gamma",
+    type=click.FloatRange(min=0, max=1, min_open=True),
+    default=None,
+    help="Discount factor [0.99].",
+)
+@click.option(
+    "--exploration-noise",
+    type=click.Choice(["gaussian", "pink", "ou"]),
+    default=None,
+    help="TD3/DDPG: the colour of the exploration noise: white Gaussian, pink (1/f) or "
+    "Ornstein-Uhlenbeck [gaussian].",
+)
+@click.option(
+    "--exploration-std",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="TD3/DDPG: per-step std of the exploration noise, in action units [0.1].",
 )
 @click.option(
     "--stop-when-solved",

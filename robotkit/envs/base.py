@@ -86,6 +86,7 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         self._previous: np.ndarray | None = None
         self._episode_trips = 0
         self._episode_steps = 0
+        self._randomized: dict[str, float] | None = None
 
     def _observation(self, reading: Reading) -> np.ndarray:
         clipped: np.ndarray = np.minimum(
@@ -114,10 +115,13 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         return np.minimum(np.maximum(value, -1.0), 1.0)  # np.clip's wrapper costs more
 
     def _info(self, reading: Reading, terms: dict[str, float]) -> dict[str, Any]:
+        """The step's ``info``. On a randomised twin (``twin://randomized``, a realism file's
+        ``[randomize]``) ``info["randomized"]`` holds the episode's draws, at the reset and
+        every step (key -> value as drawn, ``TwinBase.randomized``)."""
         flags = int(reading.safety)  # plain int: IntFlag arithmetic is slow on the hot path
         trip = bool(flags & TRIP_FLAGS)
         self._episode_trips += trip
-        return {
+        info = {
             **terms,
             "safety_flags": flags,
             "safety": safety_names(flags),
@@ -126,6 +130,9 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
             "device_time_us": reading.device_time_us,
             **reading.timing,
         }
+        if self._randomized is not None:  # a copy: Gymnasium wants no info to share objects
+            info["randomized"] = dict(self._randomized)
+        return info
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -134,6 +141,9 @@ class RobotEnv(gym.Env[np.ndarray, Any]):
         reading = self.device.reset(seed=seed)
         self._episode_trips = 0
         self._episode_steps = 0
+        # a randomised twin's draws for this episode (TwinBase.randomized), for the logs
+        draws = getattr(self.device, "randomized", None)
+        self._randomized = dict(draws) if draws else None
         observation = self._observation(reading)
         self._previous = observation
         if self.render_mode == "human":

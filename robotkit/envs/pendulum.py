@@ -37,9 +37,11 @@ class PendulumEnv(RobotEnv):
     of 60 ms, then truncation. A return of -200 counts as solved.
 
     ## Arguments
-    ``device``: ``"twin"`` (default), ``"twin://ideal"``, ``"mqtt://host:port/robot-id"``,
-    ``"serial:///dev/ttyACM0"`` or a :class:`~robotkit.devices.Device`; twin options such
-    as ``realism=TwinRealism(...)`` pass through.
+    ``device``: ``"twin"`` (default), ``"twin://ideal"``, ``"twin://randomized"`` (new
+    servo, pendulum, link and sensor figures drawn every episode; ``info["randomized"]``
+    holds them), ``"mqtt://host:port/robot-id"``, ``"serial:///dev/ttyACM0"`` or a
+    :class:`~robotkit.devices.Device`; twin options such as ``realism=TwinRealism(...)``
+    pass through.
     """
 
     metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": render_fps(PENDULUM)}  # noqa: RUF012

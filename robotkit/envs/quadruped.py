@@ -74,7 +74,9 @@ class QuadrupedEnv(RobotEnv):
     beyond 45° raises ``TILT``: the servos go to the safe pose and the episode terminates.
 
     ## Arguments
-    ``device``: ``"twin"`` (default), ``"twin://ideal"``, ``"mqtt://host:port/robot-id"``,
+    ``device``: ``"twin"`` (default), ``"twin://ideal"``, ``"twin://randomized"`` (servo
+    torques, link masses, foot friction and IMU bias drawn every episode;
+    ``info["randomized"]`` holds them), ``"mqtt://host:port/robot-id"``,
     ``"serial:///dev/ttyACM0"`` or a :class:`~robotkit.devices.Device`. ``reward``,
     ``forward_weight``, ``orientation_weight``, ``fall_penalty`` as above. Twin options
     pass through: ``realism=TwinRealism(...)`` (IMU noise and drift, latency), ``mcu_config=

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from robotkit.agents.exploration import EXPLORATION_NOISES
 from robotkit.agents.networks import FEATURE_INITS
 from robotkit.agents.registry import get_algo
 from robotkit.robots import get_robot
@@ -151,7 +152,11 @@ class TrainConfig:
     policy_delay: int = 2
     """TD3: critic updates per actor and target update."""
     exploration_noise: float = 0.1
-    """TD3/DDPG: std of the Gaussian noise added to actions while collecting."""
+    """TD3/DDPG: per-step std of the noise added to actions while collecting
+    (``--exploration-std``)."""
+    exploration: str = "gaussian"
+    """TD3/DDPG: the colour of that noise, ``gaussian`` (white), ``pink`` or ``ou``
+    (``robotkit.agents.exploration``; ``--exploration-noise``)."""
     grad_clip: float | None = None
     """Max gradient norm of actor and critic, 0 for none; default R-/RA-: 0.1 (the
     paper) or the robot's (:data:`ROBOT_DEFAULTS`), others: 0 (as their authors)."""
@@ -365,6 +370,13 @@ class TrainConfig:
                 "encoder-input-scale and recurrent-scale must be positive, got "
                 f"{self.encoder_input_scale} and {self.recurrent_scale}"
             )
+        if self.exploration not in EXPLORATION_NOISES:
+            raise ValueError(
+                f"exploration-noise must be one of {', '.join(EXPLORATION_NOISES)}, "
+                f"got {self.exploration!r}"
+            )
+        if not self.exploration_noise >= 0:
+            raise ValueError(f"exploration-std must be >= 0, got {self.exploration_noise}")
         if self.learner not in LEARNERS:
             raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {self.learner!r}")
         if not self.hidden or min(self.hidden) < 1:

@@ -391,6 +391,7 @@ class Trainer:
                 seed = c.seed + self.step if self.resumes else c.seed
                 started[0] = True
             observation, _ = env.reset(seed=seed)
+            agent.start_episode()
             feature, state = encode(observation, stepper.initial_state())
             with replay_lock:
                 replay.start_episode(feature)

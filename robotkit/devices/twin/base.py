@@ -3,14 +3,53 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
+import mujoco
 import numpy as np
 
 from robotkit.devices.base import Action, Reading
 from robotkit.devices.twin.plant import MujocoPlant
+from robotkit.devices.twin.randomize import RANDOMIZE_KEYS, draw, episode_rng, labelled
 from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.core import SafetyFlag
 from robotkit.robots.base import RobotSpec
+
+
+@dataclass(frozen=True)
+class UnitModel:
+    """The model's figures per-episode draws scale, as the unit's realism left them: each
+    episode starts from these, so draws never compound."""
+
+    gainprm: np.ndarray
+    biasprm: np.ndarray
+    dof_damping: np.ndarray
+    forcerange: np.ndarray
+    """The torque limits before the supply's sag (``TwinBase._nominal_forcerange``)."""
+    body_mass: np.ndarray
+    body_inertia: np.ndarray
+    geom_friction: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, forcerange: np.ndarray) -> UnitModel:
+        return cls(
+            gainprm=model.actuator_gainprm.copy(),
+            biasprm=model.actuator_biasprm.copy(),
+            dof_damping=model.dof_damping.copy(),
+            forcerange=forcerange.copy(),
+            body_mass=model.body_mass.copy(),
+            body_inertia=model.body_inertia.copy(),
+            geom_friction=model.geom_friction.copy(),
+        )
+
+    def restore(self, model: mujoco.MjModel, forcerange: np.ndarray) -> None:
+        model.actuator_gainprm[:] = self.gainprm
+        model.actuator_biasprm[:] = self.biasprm
+        model.dof_damping[:] = self.dof_damping
+        forcerange[:] = self.forcerange
+        model.body_mass[:] = self.body_mass
+        model.body_inertia[:] = self.body_inertia
+        model.geom_friction[:] = self.geom_friction
 
 
 class TwinBase:
@@ -37,6 +76,18 @@ class TwinBase:
         self._ack_seq = -1
         self._owed_s = 0.0
         self._started = False
+        self.realism.check_randomize(robot)
+        self._base_realism = self.realism
+        """The realism as given; with ``randomize`` ranges, ``realism`` is this episode's."""
+        self._draw_rng = np.random.default_rng()
+        self._unit_model: UnitModel | None = None
+        self._servo_actuators = np.zeros(0, dtype=int)
+        self._draw_labels: dict[str, tuple[str, ...]] = {"twin": ("",), "servo": (), "link": ()}
+        self.randomized: dict[str, float] = {}
+        """This episode's draws of the realism's ``randomize`` ranges, by key (``key.servo``
+        or ``key.body`` for a per-servo or per-body key), as drawn: factors of the twin's
+        own figures, offsets in rad. Empty without ranges. The env hands it on as
+        ``info["randomized"]``."""
 
     # -- for the robot's twin ---------------------------------------------------------------
     def apply(self, action: Action) -> None:
@@ -77,6 +128,57 @@ class TwinBase:
         model.dof_damping[dofs] *= damping
         self._nominal_forcerange[actuators] *= torque[:, None]
         model.actuator_forcerange[:] = self._nominal_forcerange
+
+    # -- domain randomisation (``robotkit.devices.twin.randomize``) --------------------------
+    def _prepare_randomization(self, actuators: np.ndarray, links: tuple[str, ...]) -> None:
+        """At the end of a twin's ``__init__``: the servos (actuator ids, in servo order)
+        and bodies (names) that per-servo and per-body draws go to, and the unit's model
+        figures that every episode's draws start from."""
+        model = self.plant.model
+        self._servo_actuators = actuators
+        servos = tuple(model.actuator(int(i)).name for i in actuators)
+        self._draw_labels = {"twin": ("",), "servo": servos, "link": links}
+        if self.realism.randomize:
+            self._unit_model = UnitModel.of(model, self._nominal_forcerange)
+
+    def _draw_episode(self, seed: int | None) -> None:
+        """A reset's draws (before the supply's): from a generator spawned from ``seed``,
+        or the next ones of the last seeded generator; applied on the unit's figures."""
+        if self._unit_model is None:
+            return
+        if seed is not None:
+            self._draw_rng = episode_rng(seed)
+        sizes = {per: len(names) for per, names in self._draw_labels.items()}
+        draws = draw(self._base_realism.randomize, self._draw_rng, sizes)
+        self._unit_model.restore(self.plant.model, self._nominal_forcerange)
+        self._apply_servo_draws(draws)
+        self._apply_realism_draws(draws)
+        self._apply_plant_draws(draws)
+        self.randomized = labelled(draws, self._draw_labels)
+
+    def _apply_servo_draws(self, draws: dict[str, np.ndarray]) -> None:
+        factors = ("servo_stiffness", "servo_damping", "servo_torque")
+        if not any(name in draws for name in factors):
+            return
+        ones = np.ones(len(self._servo_actuators))
+        self._scale_servos(self._servo_actuators, {n: draws.get(n, ones) for n in factors})
+
+    def _apply_realism_draws(self, draws: dict[str, np.ndarray]) -> None:
+        """The link's and sensors' draws: this episode's ``realism``."""
+        base = self._base_realism
+        changes: dict[str, float] = {}
+        for key, values in draws.items():
+            spec = RANDOMIZE_KEYS[key]
+            if spec.realism:
+                figure = float(getattr(base, key))
+                value = float(values[0])
+                changes[key] = figure + value if spec.offset else figure * value
+        if changes:
+            self.realism = replace(base, **changes)  # type: ignore[arg-type]
+            self._delay_steps = self._steps_for(self.realism.observation_delay_s)
+
+    def _apply_plant_draws(self, draws: dict[str, np.ndarray]) -> None:
+        """The robot's own draws on its model (lengths, masses, friction)."""
 
     def action_latency(self) -> float:
         """The next action's latency in seconds (uniform jitter, or log-normal)."""

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 
+import mujoco
 import numpy as np
 
 from robotkit.calibration import CalibrationRecord
@@ -13,6 +14,7 @@ from robotkit.devices.base import Action, Reading
 from robotkit.devices.twin.base import TwinBase
 from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.pendulum import PendulumMcu, PendulumMcuConfig
+from robotkit.paths import scene_path
 from robotkit.robots.base import RobotSpec
 from robotkit.robots.pendulum import ARM_RANGE_RAD, ENCODER_COUNTS, PENDULUM
 
@@ -137,6 +139,41 @@ class NoiseSource:
         return low + (high - low) * value
 
 
+class PendulumGeometry:
+    """The pendulum's body for a drawn dowel length and tip mass (factors of the model's):
+    the dowel's end and the tip move out, the dowel's mass scales with its length, and the
+    body's mass, centre of mass and inertia come from MuJoCo's compiler, as the model's
+    own do. Copied into a live model, whose derived constants ``mj_setConst`` then
+    refreshes."""
+
+    def __init__(self) -> None:
+        self._spec = mujoco.MjSpec.from_file(str(scene_path("pendulum")))
+        self._dowel = self._spec.geom("dowel")
+        self._tip = self._spec.geom("tip")
+        self._fromto = np.array(self._dowel.fromto, dtype=np.float64)
+        self._tip_pos = np.array(self._tip.pos, dtype=np.float64)
+        self._dowel_mass = float(self._dowel.mass)
+        self._tip_mass = float(self._tip.mass)
+        self._scratch: mujoco.MjData | None = None
+
+    def apply(self, model: mujoco.MjModel, length: float, tip_mass: float) -> None:
+        self._dowel.fromto = self._fromto * length  # the dowel starts at the joint
+        self._dowel.mass = self._dowel_mass * length
+        self._tip.pos = self._tip_pos * length
+        self._tip.mass = self._tip_mass * tip_mass
+        compiled = self._spec.compile()
+        body = model.body("pendulum").id
+        for name in ("body_mass", "body_ipos", "body_inertia", "body_iquat"):
+            getattr(model, name)[body] = getattr(compiled, name)[compiled.body("pendulum").id]
+        for geom in ("dowel", "tip"):
+            mine, theirs = model.geom(geom).id, compiled.geom(geom).id
+            for name in ("geom_pos", "geom_size", "geom_rbound", "geom_aabb"):
+                getattr(model, name)[mine] = getattr(compiled, name)[theirs]
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(model)
+        mujoco.mj_setConst(model, self._scratch)
+
+
 class PendulumTwin(TwinBase):
     """Behaves as a pendulum board does, with the MuJoCo plant in place of the hardware.
 
@@ -176,6 +213,8 @@ class PendulumTwin(TwinBase):
         self._weaken_servo(self.realism.servo_strength)
         self._scale_servos(np.zeros(1, dtype=int), self._servo_factors(self.realism))
         self.plant.model.dof_damping[self._pendulum_v] *= self.realism.pendulum_damping
+        self._geometry: PendulumGeometry | None = None
+        self._prepare_randomization(np.zeros(1, dtype=int), ())
 
     @staticmethod
     def _unit_errors(realism: TwinRealism) -> PendulumUnit:
@@ -298,6 +337,7 @@ class PendulumTwin(TwinBase):
             self._noise = NoiseSource(self._rng)
             self._randomise_state()
             self._started = True
+        self._draw_episode(seed)
         self._draw_supply()
         self._set_servo(self.mcu.stop_servo(self._read_arm()))
         for _ in range(math.ceil(SERVO_STOP_S / PENDULUM.control_period_s - 1e-9) - 1):
@@ -316,6 +356,16 @@ class PendulumTwin(TwinBase):
         self.mcu = PendulumMcu(self.mcu_config)
         self._seq = 0
         self._ack_seq = -1
+
+    def _apply_plant_draws(self, draws: dict[str, np.ndarray]) -> None:
+        if "pendulum_damping" in draws:
+            self.plant.model.dof_damping[self._pendulum_v] *= draws["pendulum_damping"][0]
+        if "pendulum_length" in draws or "tip_mass" in draws:
+            if self._geometry is None:
+                self._geometry = PendulumGeometry()
+            length = float(draws["pendulum_length"][0]) if "pendulum_length" in draws else 1.0
+            tip = float(draws["tip_mass"][0]) if "tip_mass" in draws else 1.0
+            self._geometry.apply(self.plant.model, length, tip)
 
     def _uniform(self, low: float, high: float) -> float:
         return self._noise.uniform(low, high)

@@ -16,6 +16,7 @@ from robotkit.mcu.quadruped import QuadrupedMcu, QuadrupedMcuConfig, QuadrupedTi
 from robotkit.robots.base import RobotSpec
 from robotkit.robots.quadruped import (
     BATTERY_NOMINAL_V,
+    LEGS,
     QUADRUPED,
     SERVO_NAMES,
     TILT_LIMIT_RAD,
@@ -112,6 +113,11 @@ class QuadrupedTwin(TwinBase):
         factors = ("servo_stiffness", "servo_damping", "servo_torque")
         per_servo = {name: self._per_servo(getattr(self.realism, name), 1.0) for name in factors}
         self._scale_servos(self._actuators, per_servo)
+        self._links = tuple(model.body(i).name for i in range(1, model.nbody))
+        self._link_ids = np.arange(1, model.nbody)
+        self._feet = np.array([model.geom(f"{leg}_foot_collision").id for leg in LEGS])
+        self._scratch: mujoco.MjData | None = None
+        self._prepare_randomization(self._actuators, self._links)
 
     @staticmethod
     def _per_servo(values: tuple[float, ...], none: float) -> np.ndarray:
@@ -252,6 +258,7 @@ class QuadrupedTwin(TwinBase):
             self._stand_up(restart_clock=seed is not None)
             self._started = True
         self._drift_sign = 1.0 if self._rng.random() < 0.5 else -1.0
+        self._draw_episode(seed)
         self._draw_supply()
         self._episode_start_s = self.plant.data.time
         self._owed_s = 0.0
@@ -260,6 +267,18 @@ class QuadrupedTwin(TwinBase):
             self._tick_after(self._substeps)
         self.mcu.release_servos(self.now_us())
         return self._tick_after(self._substeps)
+
+    def _apply_plant_draws(self, draws: dict[str, np.ndarray]) -> None:
+        model = self.plant.model
+        if "foot_friction" in draws:
+            model.geom_friction[self._feet, 0] *= draws["foot_friction"][0]
+        if "link_mass" in draws:
+            # uniform density: the mass and inertia scale together, the centre stays
+            model.body_mass[self._link_ids] *= draws["link_mass"]
+            model.body_inertia[self._link_ids] *= draws["link_mass"][:, None]
+            if self._scratch is None:
+                self._scratch = mujoco.MjData(model)
+            mujoco.mj_setConst(model, self._scratch)
 
     def _stand_up(self, restart_clock: bool) -> None:
         """Put the robot at the ``home`` keyframe with slightly perturbed joints. The device

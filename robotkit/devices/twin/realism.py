@@ -10,6 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
+from robotkit.devices.twin.randomize import (
+    RANDOMIZE_KEYS,
+    RandomRange,
+    check_ranges,
+    merged,
+    randomized_ranges,
+    sorted_ranges,
+)
+
 HARDWARE_LATENCY_MEDIAN_S = 0.008
 """One-way host-to-board (and board-to-host) median over WiFi: half the 13-16 ms median
 round trip of ESP32 pings to a router (thexyzlab.studio, "ESP32 Development Log 01",
@@ -43,24 +52,30 @@ up to 80 ADC counts (3.5°) off with ±5 % gain, a servo horn up to 4° off (a 2
 spline's half tooth is 7.2°), an IMU board mounted up to 2.3° off level. Assumptions sized
 to what a hand-assembled kit shows, not measurements."""
 
-PRESETS = ("default", "ideal", "hardware")
+PRESETS = ("default", "ideal", "hardware", "randomized")
 """Names after ``twin://`` (``twin`` alone is ``default``); a name ending in ``.toml`` is a
-realism file (:func:`load_realism_file`)."""
+realism file (:func:`load_realism_file`). ``randomized`` is ``default`` with per-episode
+draws around it (``robotkit.devices.twin.randomize``), its ranges the robot's."""
 
 REALISM_FILE_SUFFIX = ".toml"
 
 
-def preset(name: str) -> TwinRealism:
+def preset(name: str, robot: str | None = None) -> TwinRealism:
     """The realism of a named preset, or of a realism file (a name ending in ``.toml``);
-    ValueError naming the presets for any other name."""
+    ValueError naming the presets for any other name. ``randomized`` needs the ``robot``
+    (its ranges are the robot's)."""
     if name.endswith(REALISM_FILE_SUFFIX):
-        return load_realism_file(name)
+        return load_realism_file(name, robot)
     if name in ("", "default"):
         return TwinRealism()
     if name == "ideal":
         return TwinRealism.ideal()
     if name == "hardware":
         return TwinRealism.hardware()
+    if name == "randomized":
+        if not robot:
+            raise ValueError("twin://randomized's ranges are the robot's: name the robot")
+        return TwinRealism.randomized(robot)
     raise ValueError(
         f"unknown twin preset {name!r}: use twin, " + ", ".join(f"twin://{p}" for p in PRESETS[1:])
     )
@@ -139,6 +154,11 @@ class TwinRealism:
     """Pendulum: the pendulum joint's viscous damping as a factor of the model's
     (0.0015 N·m·s/rad)."""
 
+    # -- domain randomisation (default: none, the twin is the same every episode) ---------
+    randomize: tuple[RandomRange, ...] = ()
+    """Ranges the twin draws from at every reset, around the figures above
+    (``robotkit.devices.twin.randomize``; a realism file's ``[randomize]`` table)."""
+
     def __post_init__(self) -> None:
         if not 0.0 <= self.supply_sag < 1.0:
             raise ValueError(f"supply_sag must lie in [0, 1), got {self.supply_sag}")
@@ -174,6 +194,8 @@ class TwinRealism:
             value = getattr(self, name)
             if not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{name} must be finite, got {value}")
+        if not all(isinstance(r, RandomRange) for r in self.randomize):
+            raise ValueError(f"randomize takes RandomRange values, got {self.randomize}")
 
     @classmethod
     def ideal(cls) -> TwinRealism:
@@ -207,8 +229,20 @@ class TwinRealism:
             supply_sag=HARDWARE_SUPPLY_SAG,
         )
 
+    @classmethod
+    def randomized(cls, robot: str) -> TwinRealism:
+        """The default twin with ``robot``'s ranges of ``twin://randomized``
+        (``randomize.RANDOMIZED_RANGES``) drawn around it every episode."""
+        return cls(randomize=randomized_ranges(robot))
+
     def with_changes(self, **changes: object) -> TwinRealism:
         return replace(self, **changes)  # type: ignore[arg-type]
+
+    def check_randomize(self, robot: str) -> None:
+        """ValueError for a ``randomize`` range ``robot``'s twin cannot apply (a key of the
+        other robot, or a factor of a figure this realism leaves at 0)."""
+        figures = {key: getattr(self, key) for key, spec in RANDOMIZE_KEYS.items() if spec.realism}
+        check_ranges(self.randomize, robot, figures)
 
     def with_calibration_errors(self, robot: str, seed: int, servos: int) -> TwinRealism:
         """A copy with one unit's calibration errors drawn from ``seed``: uniform within
@@ -261,17 +295,20 @@ def realism_for(robot: str, name: str) -> TwinRealism:
     realism file must be ``robot``'s."""
     if name.endswith(REALISM_FILE_SUFFIX):
         return load_realism_file(name, robot)
-    realism = preset(name)
+    realism = preset(name, robot)
     if robot == "quadruped" and name == "hardware":
         realism = realism.with_changes(servo_deadband_rad=0.0, arm_backlash_rad=0.0)
     return realism
 
 
 # -- realism files (``robotkit identify`` writes them; ``twin://my-robot.toml`` loads one) ---
-FILE_KEYS = ("robot", "base", "realism", "fit", "measured")
+FILE_KEYS = ("robot", "base", "realism", "randomize", "fit", "measured")
 """Top-level keys of a realism file: ``robot`` (whose twin it describes), ``base`` (the
 preset its ``[realism]`` table changes, default ``default``), ``[realism]`` (TwinRealism
-fields by name), and ``[fit]`` and ``[measured]`` (what identify found; not loaded)."""
+fields by name), ``[randomize]`` (``key = [low, high]`` ranges drawn every episode around
+that realism, on top of the base's own if it is ``randomized``:
+``robotkit.devices.twin.randomize.RANDOMIZE_KEYS``), and ``[fit]`` and ``[measured]``
+(what identify found; not loaded)."""
 
 
 def load_realism_file(path: str | PathLike[str], robot: str | None = None) -> TwinRealism:
@@ -295,9 +332,29 @@ def load_realism_file(path: str | PathLike[str], robot: str | None = None) -> Tw
         raise ValueError(f"{file}: realism must be a table ([realism])")
     changes = _file_fields(file, table)
     try:
-        return realism_for(str(owner or ""), base).with_changes(**changes)
+        realism = realism_for(str(owner or ""), base).with_changes(**changes)
+        ranges = _file_ranges(data.get("randomize", {}))
+        realism = realism.with_changes(randomize=merged(realism.randomize, ranges))
+        if owner:
+            realism.check_randomize(str(owner))
     except ValueError as error:
         raise ValueError(f"{file}: {error}") from None
+    return realism
+
+
+def _file_ranges(table: object) -> tuple[RandomRange, ...]:
+    """``[randomize]``'s ranges: each key a list ``[low, high]`` of two numbers."""
+    if not isinstance(table, dict):
+        raise ValueError("randomize must be a table ([randomize])")
+    ranges = []
+    for key, value in table.items():
+        if key not in RANDOMIZE_KEYS:
+            raise ValueError(f"unknown randomize key {key!r}: use {', '.join(RANDOMIZE_KEYS)}")
+        pair = _typed("tuple[float, ...]", value)
+        if not isinstance(pair, tuple) or len(pair) != 2:
+            raise ValueError(f"randomize.{key} must be a range [low, high], got {value!r}")
+        ranges.append(RandomRange(key, float(pair[0]), float(pair[1])))
+    return sorted_ranges(ranges)
 
 
 def _read_toml(file: Path) -> dict[str, object]:
@@ -315,9 +372,11 @@ def _read_toml(file: Path) -> dict[str, object]:
 
 def _file_fields(file: Path, table: dict[str, object]) -> dict[str, object]:
     """``[realism]``'s values, each checked against its TwinRealism field's type."""
-    known = {f.name: str(f.type) for f in fields(TwinRealism)}
+    known = {f.name: str(f.type) for f in fields(TwinRealism) if f.name != "randomize"}
     changes: dict[str, object] = {}
     for key, value in table.items():
+        if key == "randomize":
+            raise ValueError(f"{file}: ranges go in their own table, [randomize]")
         if key not in known:
             raise ValueError(f"{file}: unknown realism field {key!r}")
         converted = _typed(known[key], value)
