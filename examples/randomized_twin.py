@@ -1,0 +1,64 @@
+"""Domain randomisation: a new servo, pendulum and link every episode, drawn from a seed.
+
+``twin://randomized`` is the default twin with each robot's ranges around it
+(``sim_models/pendulum/README.md`` gives them and their sources); a realism file's
+``[randomize]`` table sets ranges of its own, around what the file says (for example what
+``robotkit identify`` fitted to your robot). Each episode's draws are in
+``info["randomized"]``, so a run can be analysed by them.
+"""
+
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import robotkit  # noqa: F401  (registers the env ids)
+
+
+def pump(observation: np.ndarray) -> np.ndarray:
+    """Energy pumping: move the arm with the swing, signed by which half it is in (ω·cos θ)."""
+    return np.array([np.sign(observation[2] * observation[0])], dtype=np.float32)
+
+
+def run(device: str, episodes: int = 3, seed: int = 0) -> None:
+    env = gym.make("robotkit/Pendulum-v0", device=device)
+    for episode in range(episodes):
+        # seed the first reset only: the episodes after it draw anew, reproducibly
+        observation, info = env.reset(seed=seed if episode == 0 else None)
+        draws = info["randomized"]
+        episode_return = 0.0
+        for _ in range(500):
+            observation, reward, terminated, truncated, info = env.step(pump(observation))
+            episode_return += float(reward)
+            if terminated or truncated:
+                break
+        shown = ", ".join(
+            f"{key} {draws[key]:.2f}" for key in ("servo_torque", "pendulum_length", "tip_mass")
+        )
+        print(f"  episode {episode}: return {episode_return:8.1f}  ({shown})")
+    env.close()
+
+
+print("twin://randomized")
+run("twin://randomized")
+
+# one unit's fitted twin (a weak servo), randomised more narrowly around it
+unit = Path(tempfile.mkdtemp()) / "my-robot.toml"
+unit.write_text(
+    'robot = "pendulum"\nbase = "randomized"\n\n'
+    "[realism]\nservo_torque = [0.85]\n\n"
+    "[randomize]\nservo_torque = [0.9, 1.05]\npendulum_length = [0.97, 1.03]\n"
+)
+print(f"twin://{unit}")
+run(f"twin://{unit}")
+
+quadruped = gym.make("robotkit/Quadruped-v0", device="twin://randomized")
+_, info = quadruped.reset(seed=0)
+draws = info["randomized"]
+torso, friction, bias = (
+    draws[key] for key in ("link_mass.torso", "foot_friction", "imu_pitch_bias_rad")
+)
+print(f"quadruped: {len(draws)} draws, e.g. torso mass x{torso:.3f}, foot friction")
+print(f"  x{friction:.2f}, IMU pitch bias {bias:+.3f} rad")
+quadruped.close()
