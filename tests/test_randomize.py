@@ -339,3 +339,5 @@ def test_ranges_built_in_code_are_checked_too() -> None:
         PendulumTwin(realism=hardware)
     with pytest.raises(ValueError, match="name the robot"):
         preset("randomized")
+    with pytest.raises(ValueError, match="query cannot set them"):
+        make_device(get_robot("pendulum"), "twin?randomize=1")

@@ -195,7 +195,10 @@ class TwinRealism:
             if not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{name} must be finite, got {value}")
         if not all(isinstance(r, RandomRange) for r in self.randomize):
-            raise ValueError(f"randomize takes RandomRange values, got {self.randomize}")
+            raise ValueError(
+                "randomize takes RandomRange values (a realism file's [randomize] table; a "
+                f"twin URL's query cannot set them), got {self.randomize}"
+            )
 
     @classmethod
     def ideal(cls) -> TwinRealism:
