@@ -5,11 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import numpy as np
 
 from robotkit.cli.params import RobotName
 from robotkit.envs import ENV_IDS
 from robotkit.robots import get_robot, robot_names
-from robotkit.rollout import RolloutPolicy, run_rollout
+from robotkit.rollout import EpisodeResult, PlanningTime, RolloutPolicy, run_rollout
 
 
 @click.command()
@@ -37,8 +38,20 @@ def envs() -> None:
     "--policy",
     default="random",
     show_default=True,
-    help="'random', 'zero', 'swing-up' (the pendulum's reference controller), or a path "
-    "to an exported policy.onnx.",
+    help="'random', 'zero', 'swing-up' (the pendulum's reference controller), 'mpc' (the "
+    "pendulum's sampling planner), or a path to an exported policy.onnx.",
+)
+@click.option(
+    "--model",
+    default=None,
+    help="--policy mpc: the twin it plans on (twin, twin://PRESET, twin://FITTED.toml); "
+    "default the --device's twin, or the default twin for a board.",
+)
+@click.option(
+    "--clairvoyant",
+    is_flag=True,
+    help="--policy mpc: plan on the twin's exact state and future latencies (a bound, twin "
+    "devices only).",
 )
 @click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=int)
@@ -66,6 +79,8 @@ def envs() -> None:
 def rollout(
     robot: str,
     policy: str,
+    model: str | None,
+    clairvoyant: bool,
     episodes: int,
     seed: int,
     discrete: bool,
@@ -85,15 +100,35 @@ def rollout(
             raise ValueError("--view and --video: pick one (a video is rendered offscreen)")
         if video is not None:
             check_video_target(Path(video))  # before the episodes, not after them
-        chosen = RolloutPolicy.parse(policy)
+        chosen = RolloutPolicy.parse(policy, model, clairvoyant)
+        results = []
         for result in run_rollout(
             robot, chosen, episodes, seed, discrete, device, video, max_steps, view
         ):
-            click.echo(
-                f"episode {result.episode}: return {result.episode_return:9.2f}  "
-                f"steps {result.steps}  safety trips {result.safety_trips}"
-            )
+            results.append(result)
+            click.echo(_episode_line(result, robot))
             if result.video is not None:
                 click.echo(f"wrote {result.video}")
+        _echo_summary(results, get_robot(robot).control_period_s)
     except (ValueError, FileNotFoundError, VideoError, NoDisplayError, gym.error.Error) as error:
         raise click.ClickException(str(error)) from error
+
+
+def _episode_line(result: EpisodeResult, robot: str) -> str:
+    line = (
+        f"episode {result.episode}: return {result.episode_return:9.2f}  "
+        f"steps {result.steps}  safety trips {result.safety_trips}"
+    )
+    if robot == "pendulum":
+        upright = "-" if result.upright_from is None else str(result.upright_from)
+        line += f"  upright from {upright}"
+    return line
+
+
+def _echo_summary(results: list[EpisodeResult], period_s: float) -> None:
+    if len(results) > 1:
+        returns = [result.episode_return for result in results]
+        click.echo(f"mean return {np.mean(returns):.1f} ± {np.std(returns):.1f}")
+    planning = PlanningTime.of(results, period_s)
+    if planning is not None:
+        click.echo(planning.describe())

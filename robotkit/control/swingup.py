@@ -22,6 +22,7 @@ are the best-known bound of what "solved" can mean there (``docs/training.md``).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -74,11 +75,16 @@ class PendulumModel:
     """One control period's action map (5 × 1)."""
 
 
-def linearise(design: SwingUpDesign) -> PendulumModel:
-    """The twin's pendulum, linearised at the upright and composed over one control period."""
-    plant = MujocoPlant("pendulum")
-    model, data = plant.model, plant.data
-    arm_v, pend_v = plant.joint_dof_address("arm"), plant.joint_dof_address("pendulum")
+def linearise(design: SwingUpDesign, twin_model: mujoco.MjModel | None = None) -> PendulumModel:
+    """The twin's pendulum, linearised at the upright and composed over one control period.
+
+    ``twin_model``: a twin's own MuJoCo model (a fitted one's, say; it is copied, not
+    changed); default the pendulum's ``scene.xml``."""
+    model = MujocoPlant("pendulum").model if twin_model is None else copy.deepcopy(twin_model)
+    data = mujoco.MjData(model)
+    arm_v = int(model.joint("arm").dofadr[0])
+    pend_v = int(model.joint("pendulum").dofadr[0])
+    timestep = float(model.opt.timestep)
     mujoco.mj_resetData(model, data)
     # Coulomb friction has no derivative at rest; it is left to the feedback to overcome
     # (off in this plant only, which is thrown away after).
@@ -92,8 +98,8 @@ def linearise(design: SwingUpDesign) -> PendulumModel:
     order = [arm_v, pend_v, nv + arm_v, nv + pend_v]
     step_a, step_b = step_a[np.ix_(order, order)], step_b[order, :] * ARM_RANGE_RAD
 
-    substeps = plant.substeps(PENDULUM.control_period_s)
-    late = min(substeps, round(design.latency_s / plant.timestep_s))
+    substeps = max(1, round(PENDULUM.control_period_s / timestep))
+    late = min(substeps, round(design.latency_s / timestep))
     alpha = design.filter_alpha
     period_a = np.zeros((5, 5))
     period_b = np.zeros((5, 1))
@@ -148,6 +154,46 @@ def kalman_gain(a: np.ndarray, c: np.ndarray, w: np.ndarray, v: np.ndarray) -> n
     return gain
 
 
+class Balancer:
+    """Balance near the upright: the LQR on :func:`linearise`'s period model, fed by a
+    steady-state Kalman filter on the quantised angles the board reports.
+
+    :meth:`start` when balance takes over, then each period :meth:`desired` (the LQR's
+    action) and :meth:`applied` (the action the MCU was actually sent, which the estimate
+    predicts with: a discrete action set may not reach the desired one)."""
+
+    def __init__(self, design: SwingUpDesign, twin_model: mujoco.MjModel | None = None) -> None:
+        self.model = linearise(design, twin_model)
+        a, b = self.model.a, self.model.b
+        self.gain = lqr_gain(a, b, np.diag(design.state_cost), np.eye(1) * design.action_cost)
+        self._c = np.zeros((3, 5))
+        self._c[0, ARM] = self._c[1, PENDULUM_ANGLE] = self._c[2, SET_POINT] = 1.0
+        arm_step = 2 * ARM_RANGE_RAD / 4096
+        encoder_step = 2 * math.pi / 1024
+        measurement = np.diag([arm_step**2 * 4, encoder_step**2 / 3, 1e-10])
+        process = np.diag([1e-7, 1e-7, 1e-3, 1e-3, 1e-10])
+        self._kalman = kalman_gain(a, self._c, process, measurement)
+        self._estimate: np.ndarray | None = None
+
+    def start(self, observation: np.ndarray, theta: float, omega: float) -> None:
+        """Balance takes over: the estimate starts from the observation (ω in rad/s)."""
+        self._estimate = np.array(
+            [observation[3], theta, observation[4], omega, observation[5]], dtype=float
+        )
+
+    def desired(self, observation: np.ndarray, theta: float) -> float:
+        """The LQR's action for this period (the estimate takes in the observation)."""
+        assert self._estimate is not None, "call start() first"
+        measured = np.array([observation[3], theta, observation[5]], dtype=float)
+        self._estimate = self._estimate + self._kalman @ (measured - self._c @ self._estimate)
+        return float(np.clip(-(self.gain @ self._estimate)[0], -1.0, 1.0))
+
+    def applied(self, action: float) -> None:
+        """The action sent this period: the estimate is predicted through it."""
+        assert self._estimate is not None, "call start() first"
+        self._estimate = self.model.a @ self._estimate + self.model.b[:, 0] * action
+
+
 class SwingUpController:
     """Swing-up by planning on the twin's model, balance by LQR with a Kalman filter.
 
@@ -157,26 +203,14 @@ class SwingUpController:
 
     def __init__(self, design: SwingUpDesign | None = None) -> None:
         self.design = design or SwingUpDesign()
-        self.model = linearise(self.design)
-        a, b = self.model.a, self.model.b
-        self.gain = lqr_gain(
-            a, b, np.diag(self.design.state_cost), np.eye(1) * self.design.action_cost
-        )
-        self._c = np.zeros((3, 5))
-        self._c[0, ARM] = self._c[1, PENDULUM_ANGLE] = self._c[2, SET_POINT] = 1.0
-        arm_step = 2 * ARM_RANGE_RAD / 4096
-        encoder_step = 2 * math.pi / 1024
-        measurement = np.diag([arm_step**2 * 4, encoder_step**2 / 3, 1e-10])
-        process = np.diag([1e-7, 1e-7, 1e-3, 1e-3, 1e-10])
-        self._kalman = kalman_gain(a, self._c, process, measurement)
+        self._balancer = Balancer(self.design)
+        self.model, self.gain = self._balancer.model, self._balancer.gain
         self._planner = SwingUpPlanner(self.design)
-        self._estimate: np.ndarray | None = None
         self._last_action = 0.0
         self.balancing = False
 
     def reset(self) -> None:
         """Start of an episode: forget the state estimate."""
-        self._estimate = None
         self._last_action = 0.0
         self.balancing = False
         self._planner.reset()
@@ -188,24 +222,15 @@ class SwingUpController:
             self.balancing = False
         elif not self.balancing and abs(theta) < self.design.capture_angle_rad:
             self.balancing = True
-            self._estimate = np.array(
-                [observation[3], theta, observation[4], omega, observation[5]], dtype=float
-            )
+            self._balancer.start(observation, theta, omega)
         if self.balancing:
-            action = self._balance(observation, theta)
+            action = self._balancer.desired(observation, theta)
+            self._balancer.applied(action)
             self._planner.reset()
         else:
             action = self._swing(observation, theta, omega)
         self._last_action = action
         return np.array([action], dtype=np.float32)
-
-    def _balance(self, observation: np.ndarray, theta: float) -> float:
-        assert self._estimate is not None
-        measured = np.array([observation[3], theta, observation[5]], dtype=float)
-        estimate = self._estimate + self._kalman @ (measured - self._c @ self._estimate)
-        action = float(np.clip(-(self.gain @ estimate)[0], -1.0, 1.0))
-        self._estimate = self.model.a @ estimate + self.model.b[:, 0] * action
-        return action
 
     def _swing(self, observation: np.ndarray, theta: float, omega: float) -> float:
         state = self._planner.estimate(observation, theta, omega)

@@ -1,0 +1,149 @@
+"""The pendulum's sampling planner: its model is the twin's, it warm-starts, it swings up."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import robotkit.envs  # noqa: F401  (registers the env ids)
+from robotkit.cli import main
+from robotkit.control.mpc import (
+    MpcController,
+    MpcDesign,
+    MpcPlanner,
+    PlanStart,
+    TwinModel,
+    clairvoyant_start,
+)
+from robotkit.mcu.pendulum import PendulumMcu
+from robotkit.rollout import RolloutPolicy, run_rollout
+
+
+def make_twin_env(device: str = "twin", discrete: bool = False) -> gym.Env:
+    env_id = "robotkit/PendulumDiscrete-v0" if discrete else "robotkit/Pendulum-v0"
+    env = gym.make(env_id, device=device)
+    env.reset(seed=100)
+    return env
+
+
+def test_the_plan_predicts_the_twin_exactly_from_its_own_state() -> None:
+    """Filter, latency, substeps and servo: a plan rolled out on the model is what the twin
+    does under it (clairvoyant: the twin's state and the latencies it will draw)."""
+    env = make_twin_env()
+    twin = env.unwrapped.device  # type: ignore[attr-defined]
+    planner = MpcPlanner(MpcDesign(horizon_periods=8), TwinModel.from_twin(twin))
+    start = clairvoyant_start(twin, 8, planner)
+    plan = np.random.default_rng(0).uniform(-0.9, 0.9, (1, 8))
+    states, trips = planner.roll(plan, start)
+    pendulum = twin.plant.joint_qpos_address("pendulum")
+    for period in range(8):
+        twin.step(plan[0, period : period + 1])
+        predicted = states[0, (period + 1) * planner.substeps - 1]
+        assert predicted[1 + pendulum] == pytest.approx(twin.plant.data.qpos[pendulum], abs=1e-9)
+    assert trips[0] == 0
+    env.close()
+
+
+def test_discrete_plans_move_the_command_as_the_mcu_does() -> None:
+    planner = MpcPlanner(MpcDesign(horizon_periods=12), TwinModel.from_twin(twin_of()), True)
+    plan = np.array([[4, 4, 4, 3, 2, 1, 0, 0, 0, 0, 0, 0]], dtype=float)
+    start = PlanStart(np.zeros(2), np.zeros(2), set_point=0.0, raw_command=0.0)
+    set_points, trips = planner.commands(plan, start)
+    mcu = PendulumMcu()
+    expected = [mcu.on_discrete_action(int(index), period) for period, index in enumerate(plan[0])]
+    np.testing.assert_allclose(set_points[0], expected, atol=1e-12)
+    assert trips[0] == 0
+    # five "right fast" from 0.8 go past the soft limit: the plan is charged the trips
+    over = PlanStart(np.zeros(2), np.zeros(2), set_point=0.8, raw_command=0.8)
+    assert planner.commands(np.full((1, 5), 4.0), over)[1][0] > 0
+
+
+def twin_of(device: str = "twin") -> object:
+    from robotkit.devices import make_device
+    from robotkit.robots.pendulum import PENDULUM
+
+    return make_device(PENDULUM, device)
+
+
+def test_plans_are_warm_started_from_the_last_one_shifted() -> None:
+    planner = MpcPlanner(MpcDesign(horizon_periods=10, samples=16), TwinModel.from_twin(twin_of()))
+    start = PlanStart(np.array([0.0, math.pi - 0.3]), np.zeros(2), 0.0, 0.0)
+    best = planner.plan(start)
+    assert planner.nominal is not None
+    np.testing.assert_array_equal(planner.nominal, np.append(best.actions[1:], best.actions[-1]))
+    # one period on, the shifted plan competes: the new best costs no more than it does
+    end = best.states[planner.substeps - 1]
+    moved = PlanStart(end[1:3].copy(), end[3:5].copy(), float(best.actions[0] * 0.5), 0.0)
+    shifted = planner.nominal.copy()
+    states, trips = planner.roll(shifted[None, :], moved)
+    assert planner.plan(moved).cost <= planner.cost(states, trips, moved)[0] + 1e-9
+
+
+def hanging_energy_gain(steps: int) -> float:
+    """How far from hanging the pendulum swings in ``steps`` planned periods on the ideal
+    twin, starting nearly at rest."""
+    env = make_twin_env("twin://ideal")
+    twin = env.unwrapped.device  # type: ignore[attr-defined]
+    twin.plant.data.qpos[:] = (0.0, math.pi - 0.05)
+    twin.plant.data.qvel[:] = 0.0
+    observation, *_ = env.step(np.zeros(1, np.float32))
+    controller = MpcController(TwinModel.from_twin(twin), MpcDesign(samples=32, iterations=1))
+    controller.reset()
+    farthest = 0.0
+    for _ in range(steps):
+        observation, *_ = env.step(controller.act(observation))
+        theta = math.atan2(observation[1], observation[0])
+        farthest = max(farthest, math.pi - abs(theta))
+    env.close()
+    return farthest
+
+
+def test_a_short_planned_rollout_from_hanging_pumps_energy_in() -> None:
+    assert hanging_energy_gain(12) > 0.6  # rad from hanging (measured 0.95); at rest: 0.05
+
+
+@pytest.mark.slow
+def test_it_swings_up_and_balances_on_the_default_twin() -> None:
+    (result,) = run_rollout("pendulum", RolloutPolicy.parse("mpc"), episodes=1, seed=100)
+    assert result.upright_from is not None and result.upright_from < 120, result
+    assert result.episode_return > -300 and result.safety_trips == 0, result
+
+
+def test_the_rollout_prints_the_table_and_the_planning_time() -> None:
+    result = CliRunner().invoke(
+        main, ["rollout", "pendulum", "--policy", "mpc", "--episodes", "2", "--steps", "3"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "upright from" in result.output and "mean return" in result.output
+    assert "planning time per control step (6 planned steps): mean" in result.output
+    assert "the 60 ms control period" in result.output
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["quadruped", "--policy", "mpc"], "the MPC plans for the pendulum's twin"),
+        (["pendulum", "--policy", "mpc", "--model", "mqtt://h:1883/p"], "--model must be a twin"),
+        (["pendulum", "--policy", "mpc", "--model", "twin://nonsense"], "unknown twin preset"),
+        (["pendulum", "--policy", "swing-up", "--model", "twin"], "use --policy mpc"),
+        (["pendulum", "--policy", "zero", "--clairvoyant"], "use --policy mpc"),
+        (["pendulum", "--policy", "mpc", "--clairvoyant", "--model", "twin"], "drop --model"),
+        (
+            ["pendulum", "--policy", "nonsense"],
+            "policy must be 'random', 'zero', 'swing-up', 'mpc'",
+        ),
+    ],
+)
+def test_bad_input_is_one_error_line(
+    arguments: list[str], message: str, tmp_path: object, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # type: ignore[arg-type]
+    result = CliRunner().invoke(main, ["rollout", *arguments, "--steps", "2"])
+    assert result.exit_code == 1, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and message in lines[0], lines
+    assert not list(tmp_path.iterdir())  # type: ignore[attr-defined]  # nothing written
