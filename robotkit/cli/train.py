@@ -61,10 +61,35 @@ def _stopping_signals() -> Iterator[None]:
             signal.signal(sig, handler)
 
 
+class Interrupted(click.ClickException):
+    """A run stopped by Ctrl-C (SIGINT): the shell's status for it, 130."""
+
+    exit_code = 128 + signal.SIGINT.value
+
+
+class Terminated(click.ClickException):
+    """A run stopped by ``kill`` (SIGTERM): 143."""
+
+    exit_code = 128 + signal.SIGTERM.value
+
+
+def _stopped(message: str, interrupt: KeyboardInterrupt) -> click.ClickException:
+    """The one-line error of a run stopped by a signal, exiting as the shell expects."""
+    sigterm = bool(interrupt.args) and interrupt.args[0] == signal.SIGTERM.name
+    return (Terminated if sigterm else Interrupted)(message)
+
+
 def _short_run_warnings(config: TrainConfig) -> list[str]:
-    """What a run this short will not record: an episode, an evaluation."""
+    """What a run this short will not do: learn, record an episode, an evaluation."""
     episode = get_robot(config.robot).max_episode_steps
     warnings = []
+    assert config.warmup_steps is not None and config.batch_size is not None
+    learning_starts = max(config.warmup_steps, config.batch_size)
+    if config.steps <= learning_starts:
+        warnings.append(
+            f"{config.steps:,} steps end inside the {learning_starts:,}-step random warm-up: "
+            "no gradient update will be made; lower --warmup-steps or raise --steps"
+        )
     if config.steps < episode:
         warnings.append(
             f"{config.steps:,} steps is less than one {episode}-step episode: no episode "
@@ -189,7 +214,7 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     "--warmup-steps",
     type=click.IntRange(min=0),
     default=None,
-    help="Random-action steps first [25000; DQN 10000].",
+    help="Random-action steps first [25000, DQN 10000; at most a quarter of --steps].",
 )
 @click.option("--batch-size", type=click.IntRange(min=1), default=None, help="[256; DQN 128]")
 @click.option(
@@ -213,7 +238,10 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     "each at their own fan-in [fan-in].",
 )
 @click.option(
-    "--grad-clip", default=None, help="Max gradient norm or 'none' [R-/RA-: 0.1; others none]."
+    "--grad-clip",
+    default=None,
+    help="Max gradient norm or 'none' [r-td3, ra-td3, r-dqn: 0.1, except pendulum "
+    "r-td3/ra-td3: none (docs/training.md); others none].",
 )
 @click.option(
     "--buffer-size", type=click.IntRange(min=2), default=None, help="Replay capacity [1000000]."
@@ -416,10 +444,22 @@ def train(
             )
     except TrainingStopped as stopped:
         display.close()
-        raise click.ClickException(
+        message = (
             f"{stopped}; resume with: robotkit train {robot} --algo {algo} "
             f"--run-dir {stopped.run_dir} --resume"
-        ) from stopped
+        )
+        if isinstance(stopped.__cause__, KeyboardInterrupt):
+            raise _stopped(message, stopped.__cause__) from stopped
+        raise click.ClickException(message) from stopped
+    except KeyboardInterrupt as interrupt:  # during start-up, before the first step
+        display.close()
+        kept = run_dir is not None and (run_dir / "config.json").is_file()
+        then = (
+            f"resume with: robotkit train {robot} --algo {algo} --run-dir {run_dir} --resume"
+            if kept
+            else "nothing was kept, so the same command starts the run"
+        )
+        raise _stopped(f"interrupted during start-up; {then}", interrupt) from interrupt
     except (ValueError, OSError, DeviceError, UpdateCompileError, VideoError) as error:
         display.close()
         raise click.ClickException(str(error).splitlines()[0]) from error

@@ -92,6 +92,19 @@ GYM_TASK_DEFAULTS = RobotDefaults(
 """Defaults of ``gym:<env id>`` tasks."""
 
 
+WARMUP_MAX_FRACTION = 0.25
+"""A default warm-up (``--warmup-steps`` not given) takes at most this fraction of the run:
+the algorithm's own figure (TD3: 25,000; DQN: 10,000) from 100,000 steps up (TD3's 200k
+default run and its published figures keep 25k), a quarter of shorter runs, which the fixed
+25k would leave with nothing learned (this kit's 20k-step Table I runs used 5k)."""
+
+
+def default_warmup(family: str, steps: int) -> int:
+    """Random-action steps of a run of ``steps`` env steps when none are given."""
+    full = 10_000 if family == "dqn" else 25_000
+    return min(full, int(steps * WARMUP_MAX_FRACTION))
+
+
 LEARNERS = ("auto", "inline", "thread")
 
 RESUMABLE_FIELDS = ("steps", "device", "compile_update")
@@ -130,7 +143,8 @@ class TrainConfig:
 
     # -- the update rules --------------------------------------------------------------
     warmup_steps: int | None = None
-    """Random-action steps before learning starts (TD3: 25,000; DQN: 10,000)."""
+    """Random-action steps before learning starts (TD3: 25,000; DQN: 10,000), at most a
+    quarter of ``steps`` by default (:data:`WARMUP_MAX_FRACTION`)."""
     batch_size: int | None = None
     """Minibatch size (256; DQN 128)."""
     learning_rate: float | None = None
@@ -270,7 +284,7 @@ class TrainConfig:
             if getattr(self, name) is None:
                 changes[name] = value
 
-        default("warmup_steps", 10_000 if dqn else 25_000)
+        default("warmup_steps", default_warmup(info.family, self.steps))
         default("batch_size", 128 if dqn else 256)
         default("learning_rate", 2.5e-4 if dqn else 3e-4)
         default("update_every", 10 if dqn else 1)
