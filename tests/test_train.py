@@ -297,7 +297,10 @@ def test_a_better_evaluation_replaces_the_best_policy_and_keeps_latest(tmp_path:
     assert names == ["best_step_000000020", "step_000000010"]
     run.save_checkpoint(30, policy, {}, {"step": 30}, lambda folder: folder.mkdir())
     names = sorted(p.name for p in run.checkpoints.iterdir() if p.is_dir())
-    assert names == ["best_step_000000020", "step_000000030"]
+    assert names == ["best_step_000000020", "step_000000010", "step_000000030"]  # newest two
+    run.save_checkpoint(40, policy, {}, {"step": 40}, lambda folder: folder.mkdir())
+    names = sorted(p.name for p in run.checkpoints.iterdir() if p.is_dir())
+    assert names == ["best_step_000000020", "step_000000030", "step_000000040"]
     assert run.best_eval() == (20, -3.0)
     with pytest.raises(ValueError, match="no best policy yet: no evaluation has run"):
         RunDir.create(tmp_path / "fresh", config).checkpoint_path("best")

@@ -103,7 +103,7 @@ def test_sigterm_and_sigint_save_a_checkpoint_where_training_stopped(
         time.sleep(0.05)
     process.send_signal(sig)
     _, stderr = process.communicate(timeout=60)
-    assert process.returncode == 1, stderr
+    assert process.returncode == 128 + sig.value, stderr  # 143 for SIGTERM, 130 for SIGINT
     assert "checkpoint saved; resume with: robotkit train pendulum" in stderr
     stopped_at = int(RunDir.open(run_dir).checkpoint_path().name.split("_")[1])
     assert stopped_at >= 200  # past the first evaluation, long before any periodic one

@@ -9,6 +9,7 @@ in env steps. The update rules live in ``robotkit.agents``; this file knows none
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import shutil
 import time
@@ -34,6 +35,8 @@ from robotkit.train.learner import BackgroundLearner
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import flush_denormals, tune_allocator
+
+log = logging.getLogger(__name__)
 
 EVAL_SEED_OFFSET = 100
 """The eval env is seeded with ``seed + 100`` at every evaluation (as Fujimoto's TD3)."""
@@ -135,7 +138,8 @@ def record_episode(
 
 def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[TrainConfig, RunDir]:
     """The resolved config and its run directory: a new one, or the one being resumed
-    (whose stored config wins, except ``config.RESUMABLE_FIELDS``)."""
+    (whose stored config wins, except ``config.RESUMABLE_FIELDS``). A resumed run that
+    stopped before its first checkpoint starts again from step 0 (see ``Trainer``)."""
     if not resume:
         resolved = config.resolved()
         get_robot(resolved.robot)
@@ -143,8 +147,6 @@ def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[Tr
         return resolved, RunDir.create(run_dir, resolved)
     run = RunDir.open(run_dir)
     run.check_matches(config.robot, config.algo)
-    if run.latest_checkpoint() is None:
-        raise ValueError(f"{run_dir} has no checkpoint yet; start it again without --resume")
     resolved = run.config.resumed_with(config)
     run.write_config(resolved)
     return resolved, run
@@ -163,13 +165,27 @@ class Trainer:
         callbacks: Sequence[Callback] = (),
     ) -> None:
         self.config, self.run = prepare_config(config, run_dir, resume)
+        self.created = not resume
+        with self._discarded_if_it_fails():  # Ctrl-C or an error during set-up
+            self._set_up(resume, progress, progress_interval_s, callbacks)
+
+    def _set_up(
+        self,
+        resume: bool,
+        progress: Callable[[Progress], None] | None,
+        progress_interval_s: float,
+        callbacks: Sequence[Callback],
+    ) -> None:
         self.callbacks = tuple(callbacks)
         self.stopped_by: str | None = None
         self._clock: tuple[float, float] | None = None
         """(elapsed seconds before this session, its start on perf_counter) while training."""
-        self.created = not resume
         self.learner: BackgroundLearner | None = None
         c = self.config
+        checkpoint = self.run.intact_checkpoint() if resume else None
+        if resume and checkpoint is None:
+            log.warning("%s has no checkpoint yet: starting it from step 0", self.run.path)
+            self.run.truncate_metrics(0)
         torch.set_num_threads(c.torch_threads)
         if c.tune_allocator:
             tune_allocator()
@@ -182,7 +198,7 @@ class Trainer:
         self.progress = progress
         self.progress_interval_s = progress_interval_s
 
-        encoder = self._encoder(resume)
+        encoder = self._encoder(checkpoint is not None)
         self.policy = build_policy(c, encoder=encoder, run_name=self.run.name)
         self.agent = make_agent(c, self.policy, self.rng)
         self.replay = ReplayBuffer(
@@ -198,11 +214,10 @@ class Trainer:
         self.last_eval = (math.nan, math.nan)
         self.evaluations: list[tuple[int, float, float]] = []
         self.elapsed_s = 0.0
-        if resume:
-            self._restore()
+        if checkpoint is not None:
+            self._restore(checkpoint)
         elif c.seed_replay:
-            with self._discarded_if_it_fails():
-                self._seed_replay(Path(c.seed_replay))
+            self._seed_replay(Path(c.seed_replay))
 
     # -- setup -----------------------------------------------------------------------------
 
@@ -213,14 +228,14 @@ class Trainer:
         try:
             yield
         except BaseException:
-            if self.created and self.run.latest_checkpoint() is None:
+            if self.created and not self.run.step_checkpoints():
                 shutil.rmtree(self.run.path, ignore_errors=True)
             raise
 
-    def _encoder(self, resume: bool) -> GRUEncoder | None:
+    def _encoder(self, restoring: bool) -> GRUEncoder | None:
         if not self.info.encoder.startswith("gru"):
             return None
-        if resume or self.run.has_encoder():
+        if restoring or self.run.has_encoder():
             return self.run.load_encoder()
         if self.config.seed_replay:
             # seeded transitions hold the other run's encodings: adopt its encoder
@@ -251,20 +266,34 @@ class Trainer:
         checkpoint = source.checkpoint_path("latest")
         self.replay.extend_from(checkpoint / "replay")
 
-    def _restore(self) -> None:
-        folder = self.run.checkpoint_path("latest")
+    def _restore(self, folder: Path) -> None:
+        """Continue from the (checked, ``RunDir.intact_checkpoint``) checkpoint in
+        ``folder``; ValueError naming the file whose content does not fit this run."""
         policy_state, agent_state, state = self.run.load_checkpoint(folder)
-        self.policy.load_state_dict(policy_state)
-        self.agent.load_state_dict(agent_state["agent"])
-        torch.set_rng_state(agent_state["torch_rng"])
-        self.rng.bit_generator.state = state["numpy_rng"]
-        self.replay.load(folder / "replay")
-        self.step = int(state["step"])
-        self.episode = int(state["episode"])
-        self.resumes = int(state.get("resumes", 0)) + 1
-        self.last_return = float(state["last_return"])
-        self.last_eval = (float(state["last_eval_mean"]), float(state["last_eval_std"]))
-        self.elapsed_s = float(state["elapsed_s"])
+        try:
+            self.policy.load_state_dict(policy_state)
+        except RuntimeError as error:
+            raise ValueError(f"{folder / 'policy.pt'} does not fit this run: {error}") from error
+        try:
+            self.agent.load_state_dict(agent_state["agent"])
+            torch.set_rng_state(agent_state["torch_rng"])
+        except (KeyError, TypeError, RuntimeError) as error:
+            raise ValueError(f"{folder / 'agent.pt'} does not fit this run: {error}") from error
+        try:
+            self.rng.bit_generator.state = state["numpy_rng"]
+            self.step = int(state["step"])
+            self.episode = int(state["episode"])
+            self.resumes = int(state.get("resumes", 0)) + 1
+            self.last_return = float(state["last_return"])
+            self.last_eval = (float(state["last_eval_mean"]), float(state["last_eval_std"]))
+            self.elapsed_s = float(state["elapsed_s"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{folder / 'state.json'} lacks or garbles {error}") from error
+        try:
+            self.replay.load(folder / "replay")
+        except (OSError, ValueError, EOFError) as error:
+            detail = str(error).splitlines()[0]
+            raise ValueError(f"{folder / 'replay'} cannot be read back: {detail}") from error
         self.run.truncate_metrics(self.step)
 
     def save_checkpoint(self) -> Path:

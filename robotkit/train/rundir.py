@@ -12,9 +12,16 @@ Layout::
         best                 name of the folder holding the best-evaluated policy
         best_step_00005000/  policy.pt, state.json (step, eval mean and std)
 
+The folder itself is made in a hidden sibling and renamed into place, so an interrupted
+start leaves no half-made run; one that stopped before its first checkpoint is started
+again by ``--resume``.
+
 A checkpoint is written into a temporary folder and renamed into place, then ``latest`` is
-replaced atomically, then older checkpoints go: a kill at any moment leaves ``latest``
-naming a complete checkpoint (or none), and metrics rows past it are dropped on resume.
+replaced atomically, then all but the newest two checkpoints go: a kill at any moment leaves
+``latest`` naming a complete checkpoint (or none), and metrics rows past it are dropped on
+resume. Each checkpoint's ``state.json`` records the SHA-256 of its other files; a damaged
+or missing file (or a ``latest`` naming a missing folder) makes :meth:`RunDir.intact_checkpoint`
+fall back to the previous intact checkpoint, with a logged warning naming the file.
 The best policy (the highest evaluation mean so far, policy weights only) is written the
 same way and survives checkpoint clean-up; ``load_policy("best")`` reads it. A kill can
 leave it from a step past ``latest``: it is still a policy that was evaluated.
@@ -23,10 +30,16 @@ leave it from a step past ``latest``: it is still a policy that was evaluated.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
+import logging
 import math
+import os
+import pickle
 import shutil
+import tempfile
+import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -41,6 +54,13 @@ from robotkit.train.config import TrainConfig
 
 RUN_FORMAT_VERSION = 1
 """Version of the run directory layout."""
+
+log = logging.getLogger(__name__)
+
+FILES_KEY = "files"
+"""``state.json``'s record of its checkpoint's other files: relative path → SHA-256."""
+
+STEP_PREFIX, BEST_PREFIX = "step_", "best_step_"
 
 METRIC_FIELDS = (
     "steps",
@@ -84,20 +104,30 @@ class RunDir:
 
     @classmethod
     def create(cls, path: Path, config: TrainConfig) -> RunDir:
-        """A new run in ``path`` (absent or empty); ValueError if it already holds one."""
+        """A new run in ``path`` (absent or empty); ValueError if it already holds one.
+
+        The folder is filled in a hidden sibling and renamed into place, so an interrupt
+        (Ctrl-C, a kill) leaves either no run or a whole one."""
         if (path / "config.json").exists():
             raise ValueError(
-                f"{path} already holds a run; pass --resume to continue it or pick another "
-                "--run-dir"
+                f"{path} already holds a run; pass --resume to continue it (or to start it "
+                "again if it has no checkpoint yet) or pick another --run-dir"
             )
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise ValueError(f"{path} exists and is not an empty folder; pick another --run-dir")
-        (path / "checkpoints").mkdir(parents=True, exist_ok=True)
-        run = cls(path, config)
-        run.write_config(config)
-        with run.metrics_path.open("w", newline="") as handle:
-            csv.writer(handle).writerow(METRIC_FIELDS)
-        return run
+        path.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.creating-", dir=path.parent))
+        try:
+            staging.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700
+            (staging / "checkpoints").mkdir()
+            cls(staging, config).write_config(config)
+            with (staging / "metrics.csv").open("w", newline="") as handle:
+                csv.writer(handle).writerow(METRIC_FIELDS)
+            staging.replace(path)  # an empty folder at ``path`` is replaced
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        return cls(path, config)
 
     @classmethod
     def open(cls, path: str | Path) -> RunDir:
@@ -106,8 +136,8 @@ class RunDir:
         config_path = path / "config.json"
         if not path.is_dir() or not config_path.is_file():
             raise ValueError(f"{path} is not a robotkit run directory (no config.json)")
+        data = read_json(config_path)
         try:
-            data = json.loads(config_path.read_text())
             version = data.pop("format_version", None)
             config = TrainConfig.from_json(json.dumps(data))
         except (ValueError, TypeError) as error:
@@ -144,11 +174,18 @@ class RunDir:
 
     def _pointed(self, pointer_name: str) -> Path | None:
         """The complete folder that the pointer file ``pointer_name`` names, if any."""
+        name = self._pointer_target(pointer_name)
+        if name is None:
+            return None
+        folder = self.checkpoints / name
+        return folder if (folder / "state.json").is_file() else None
+
+    def _pointer_target(self, pointer_name: str) -> str | None:
+        """The folder name the pointer file ``pointer_name`` holds (None without one)."""
         pointer = self.checkpoints / pointer_name
         if not pointer.is_file():
             return None
-        folder = self.checkpoints / pointer.read_text().strip()
-        return folder if (folder / "state.json").is_file() else None
+        return pointer.read_text(errors="replace").strip() or None
 
     def latest_checkpoint(self) -> Path | None:
         return self._pointed("latest")
@@ -157,11 +194,54 @@ class RunDir:
         """The folder of the best-evaluated policy so far, or None before the first eval."""
         return self._pointed("best")
 
+    def step_checkpoints(self) -> list[Path]:
+        """Every ``step_*`` folder, newest first (complete or not)."""
+        if not self.checkpoints.is_dir():
+            return []
+        folders = [
+            folder
+            for folder in self.checkpoints.iterdir()
+            if folder.is_dir() and folder.name.startswith(STEP_PREFIX)
+        ]
+        return sorted(folders, key=lambda folder: folder.name, reverse=True)
+
+    def intact_checkpoint(self) -> Path | None:
+        """The checkpoint to resume from: the one ``latest`` names, or, if that one is
+        missing or damaged, the newest intact earlier one (a logged warning says which file
+        was wrong and where it fell back to); None if the run has no checkpoint at all.
+        ValueError naming the damaged file if no checkpoint is intact."""
+        named = self._pointer_target("latest")
+        candidates = self.step_checkpoints()
+        if named is not None:
+            first = self.checkpoints / named
+            candidates = [first, *(folder for folder in candidates if folder != first)]
+        problems: list[str] = []
+        if named is not None and not (self.checkpoints / named).is_dir():
+            problems.append(f"{self.checkpoints / 'latest'} names {named}, which is missing")
+            candidates = candidates[1:]
+        for folder in candidates:
+            try:
+                check_checkpoint(folder)
+            except ValueError as error:
+                problems.append(str(error))
+                continue
+            if problems:
+                log.warning("%s; falling back to %s", problems[0], folder.name)
+            return folder
+        if problems:
+            raise ValueError(f"{problems[0]}, and no earlier checkpoint is intact")
+        return None
+
     def checkpoint_path(self, name: str = "latest") -> Path:
-        """The checkpoint folder called ``name`` (``latest``, ``best`` or a folder name);
-        ValueError if absent."""
-        pointer = name in ("latest", "best")
-        folder = self._pointed(name) if pointer else self.checkpoints / name
+        """The checkpoint folder called ``name`` (``latest``, ``best`` or a folder name),
+        checked (:func:`check_checkpoint`); ``latest`` falls back to the newest intact one.
+        ValueError if absent or damaged."""
+        if name == "latest":
+            folder = self.intact_checkpoint()
+        elif name == "best":
+            folder = self._pointed(name)
+        else:
+            folder = self.checkpoints / name
         if folder is None or not (folder / "state.json").is_file():
             if name == "best":
                 raise ValueError(
@@ -169,6 +249,8 @@ class RunDir:
                     "(one runs every --eval-interval steps)"
                 )
             raise ValueError(f"{self.path} has no checkpoint {name!r} yet")
+        if name != "latest":
+            check_checkpoint(folder)
         return folder
 
     def save_checkpoint(
@@ -185,9 +267,9 @@ class RunDir:
             torch.save(policy.state_dict(), folder / "policy.pt")
             torch.save(dict(agent_state), folder / "agent.pt")
             write_replay(folder / "replay")
-            (folder / "state.json").write_text(json.dumps(dict(state), indent=2) + "\n")
+            _write_state(folder, state)
 
-        return self._publish(f"step_{step:09d}", "latest", write, keep=self.best_policy_folder())
+        return self._publish(f"{STEP_PREFIX}{step:09d}", "latest", write)
 
     def save_best_policy(self, step: int, policy: TorchPolicy, mean: float, std: float) -> Path:
         """Write ``policy`` as the run's best (evaluated at ``step`` with ``mean`` ± ``std``),
@@ -195,16 +277,15 @@ class RunDir:
 
         def write(folder: Path) -> None:
             torch.save(policy.state_dict(), folder / "policy.pt")
-            record = {"step": step, "eval_mean": mean, "eval_std": std}
-            (folder / "state.json").write_text(json.dumps(record, indent=2) + "\n")
+            _write_state(folder, {"step": step, "eval_mean": mean, "eval_std": std})
 
-        return self._publish(f"best_step_{step:09d}", "best", write, keep=self.latest_checkpoint())
+        return self._publish(f"{BEST_PREFIX}{step:09d}", "best", write)
 
-    def _publish(
-        self, name: str, pointer: str, write: Callable[[Path], None], keep: Path | None
-    ) -> Path:
+    def _publish(self, name: str, pointer: str, write: Callable[[Path], None]) -> Path:
         """Fill ``checkpoints/name`` through a temporary folder and a rename, point the file
-        ``pointer`` at it (atomically), then remove every other folder but ``keep``."""
+        ``pointer`` at it (atomically), then remove the older folders of its kind: ``best``
+        keeps only the new one, ``latest`` also the one it named before, to fall back to."""
+        prefix = STEP_PREFIX if pointer == "latest" else BEST_PREFIX
         final = self.checkpoints / name
         tmp = self.checkpoints / f".tmp-{name}"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -212,11 +293,13 @@ class RunDir:
         write(tmp)
         if final.exists():
             shutil.rmtree(final)
+        previous = self._pointed(pointer) if pointer == "latest" else None
         tmp.replace(final)
         atomic_write_text(self.checkpoints / pointer, name + "\n")
-        kept = {name, keep.name if keep is not None else ""}
+        kept = {name, previous.name if previous is not None else ""}
         for old in self.checkpoints.iterdir():
-            if old.is_dir() and old.name not in kept:
+            stale = old.name.startswith(prefix) or old.name.startswith(f".tmp-{prefix}")
+            if old.is_dir() and stale and old.name not in kept:
                 shutil.rmtree(old, ignore_errors=True)
         return final
 
@@ -225,14 +308,18 @@ class RunDir:
         folder = self.best_policy_folder()
         if folder is None:
             return None
-        record = json.loads((folder / "state.json").read_text())
-        return int(record["step"]), float(record["eval_mean"])
+        record = read_json(folder / "state.json")
+        try:
+            return int(record["step"]), float(record["eval_mean"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{folder / 'state.json'} lacks a step and eval_mean") from error
 
     def load_checkpoint(self, folder: Path) -> tuple[dict[str, Any], dict[str, Any], dict]:
-        """(policy state dict, agent state, trainer state) of the checkpoint in ``folder``."""
-        policy_state = torch.load(folder / "policy.pt", weights_only=True)
-        agent_state = torch.load(folder / "agent.pt", weights_only=True)
-        state = json.loads((folder / "state.json").read_text())
+        """(policy state dict, agent state, trainer state) of the checkpoint in ``folder``;
+        ValueError naming the file that cannot be read."""
+        policy_state = load_torch_file(folder / "policy.pt")
+        agent_state = load_torch_file(folder / "agent.pt")
+        state = read_json(folder / "state.json")
         return policy_state, agent_state, state
 
     def build_policy(self) -> TorchPolicy:
@@ -245,7 +332,11 @@ class RunDir:
         """The acting policy as saved in a checkpoint (eval mode, no gradients)."""
         folder = self.checkpoint_path(checkpoint)
         policy = self.build_policy()
-        policy.load_state_dict(torch.load(folder / "policy.pt", weights_only=True))
+        weights = folder / "policy.pt"
+        try:
+            policy.load_state_dict(load_torch_file(weights))
+        except RuntimeError as error:  # the right file format, the wrong network
+            raise ValueError(f"{weights} does not fit this run's policy: {error}") from error
         policy.eval()
         policy.requires_grad_(False)
         return policy
@@ -318,3 +409,95 @@ def load_policy(run_dir: Path, checkpoint: str = "latest") -> TorchPolicy:
     (``step_00010000``). A directory that is not a robotkit run gives a ValueError saying so.
     """
     return RunDir.open(Path(run_dir)).load_policy(checkpoint)
+
+
+# -- reading back what a run wrote ---------------------------------------------------------
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    """The JSON object in ``path``; ValueError naming the file if it is missing, empty,
+    cut short or not an object."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ValueError(f"{path} is missing") from None
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path} is damaged: not UTF-8 text ({error.reason})") from None
+    if not text.strip():
+        raise ValueError(f"{path} is empty")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        where = "cut short" if error.pos >= len(text.rstrip()) else "damaged"
+        raise ValueError(f"{path} is {where}: not valid JSON ({error.msg})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is damaged: holds {type(data).__name__}, not a JSON object")
+    return data
+
+
+def load_torch_file(path: Path) -> Any:
+    """``torch.load(path, weights_only=True)``; ValueError naming the file if it is missing,
+    empty or damaged (PyTorch's own error says only "failed reading zip archive")."""
+    if not path.is_file():
+        raise ValueError(f"{path} is missing")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path} is empty")
+    try:
+        return torch.load(path, weights_only=True)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
+        detail = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ValueError(
+            f"{path} is damaged or cut short: not a readable PyTorch file ({detail})"
+        ) from None
+
+
+def check_checkpoint(folder: Path) -> None:
+    """ValueError naming the first file of the checkpoint in ``folder`` that is missing or
+    damaged: its ``state.json`` must parse and every file it records must match its
+    SHA-256. Checkpoints from before the record existed have their ``.pt`` files loaded."""
+    if not folder.is_dir():
+        raise ValueError(f"{folder} is missing")
+    state = read_json(folder / "state.json")
+    files = state.get(FILES_KEY)
+    if files is None:  # an older checkpoint: the .pt files must at least load
+        for name in ("policy.pt", "agent.pt"):
+            if name == "policy.pt" or (folder / name).exists():
+                load_torch_file(folder / name)
+        return
+    if not isinstance(files, dict):
+        raise ValueError(f"{folder / 'state.json'} is damaged: its {FILES_KEY!r} is no mapping")
+    for name, digest in files.items():
+        path = folder / name
+        if not path.is_file():
+            raise ValueError(f"{path} is missing")
+        if file_digest(path) != digest:
+            size = path.stat().st_size
+            what = "empty" if size == 0 else f"damaged or cut short ({size:,} bytes)"
+            raise ValueError(f"{path} is {what}: its SHA-256 differs from the one recorded")
+
+
+def file_digest(path: Path) -> str:
+    """``sha256:<hex>`` of the file's bytes."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return "sha256:" + digest.hexdigest()
+
+
+def _write_state(folder: Path, state: Mapping[str, Any]) -> None:
+    """``state.json`` of a checkpoint being written, recording the digest of each other
+    file in ``folder``; written last, so its presence marks a complete checkpoint."""
+    files = {
+        path.relative_to(folder).as_posix(): file_digest(path)
+        for path in sorted(folder.rglob("*"))
+        if path.is_file()
+    }
+    record = {**state, FILES_KEY: files}
+    (folder / "state.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
