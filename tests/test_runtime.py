@@ -18,6 +18,7 @@ from click.testing import CliRunner
 from robotkit.cli import main
 from robotkit.export import export_policy
 from robotkit.runtime import (
+    DIGEST_KEY,
     ObservationError,
     OnnxPolicy,
     PolicyFileError,
@@ -126,8 +127,17 @@ def test_pendulum_policy_refuses_the_quadruped(policies: dict[str, Path]) -> Non
     assert "cannot drive the quadruped" in rollout.output
 
 
+def without_digest(model: onnx.ModelProto) -> onnx.ModelProto:
+    """``model`` as an older export (before the digest) or an edit that dropped it."""
+    kept = [(p.key, p.value) for p in model.metadata_props if p.key != DIGEST_KEY]
+    del model.metadata_props[:]
+    for key, value in kept:
+        model.metadata_props.add(key=key, value=value)
+    return model
+
+
 def test_a_policy_for_another_observation_layout(policies: dict[str, Path], tmp_path: Path) -> None:
-    model = onnx.load(policies["r-td3"])
+    model = without_digest(onnx.load(policies["r-td3"]))
     for prop in model.metadata_props:
         if prop.key == "observation_layout":
             prop.value = prop.value.replace("arm_velocity", "arm_speed")
@@ -173,7 +183,7 @@ def test_an_onnx_graph_without_robotkit_metadata(tmp_path: Path) -> None:
 
 
 def test_a_policy_of_another_format_version(policies: dict[str, Path], tmp_path: Path) -> None:
-    model = onnx.load(policies["r-td3"])
+    model = without_digest(onnx.load(policies["r-td3"]))
     for prop in model.metadata_props:
         if prop.key == "robotkit_format":
             prop.value = "99"
@@ -251,3 +261,60 @@ def test_run_drives_a_board_over_mqtt(policies: dict[str, Path], mosquitto: Mosq
     assert result.exit_code == 0, result.output
     assert f"on {url}" in result.output
     assert "episode 0: return" in result.output and "steps 500" in result.output
+
+
+# -- the digest of an exported file ----------------------------------------------------------
+
+
+def _weights_span(path: Path) -> tuple[int, int]:
+    """Where the largest initializer's bytes lie in the file."""
+    data = path.read_bytes()
+    raw = max((t.raw_data for t in onnx.load(path).graph.initializer), key=len)
+    start = data.find(raw)
+    assert start > 0 and len(raw) > 2_000
+    return start, start + len(raw)
+
+
+def test_an_exported_policy_carries_the_digest_of_its_bytes(policies: dict[str, Path]) -> None:
+    digest = OnnxPolicy(policies["r-td3"]).metadata[DIGEST_KEY]
+    assert digest.startswith("sha256:") and len(digest) == 71 and digest != "sha256:" + "0" * 64
+
+
+def test_flipped_bytes_in_the_weights_are_refused(
+    policies: dict[str, Path], tmp_path: Path
+) -> None:
+    data = bytearray(policies["r-td3"].read_bytes())
+    start, _ = _weights_span(policies["r-td3"])
+    for at in range(start + 100, start + 670):  # ~570 bytes, as in the issue
+        data[at] ^= 0x5A
+    path = tmp_path / "flipped.onnx"
+    path.write_bytes(bytes(data))
+    with pytest.raises(PolicyFileError, match="does not match the SHA-256 in its metadata"):
+        OnnxPolicy(path)
+    with pytest.raises(PolicyFileError, match="does not match"):
+        read_info(path)
+    result = CliRunner().invoke(main, ["run", str(path), "--episodes", "1"])
+    assert result.exit_code == 1
+    assert f"{path} is damaged: its content does not match the SHA-256" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("cut", ["truncated", "empty"])
+def test_a_cut_policy_file_is_one_line(policies: dict[str, Path], tmp_path: Path, cut: str) -> None:
+    data = policies["r-td3"].read_bytes()
+    path = tmp_path / f"{cut}.onnx"
+    path.write_bytes(data[: len(data) // 2] if cut == "truncated" else b"")
+    message = "is empty" if cut == "empty" else "is not an ONNX model|is damaged"
+    with pytest.raises(PolicyFileError, match=message):
+        OnnxPolicy(path)
+    result = CliRunner().invoke(main, ["run", str(path), "--episodes", "1"])
+    assert result.exit_code == 1
+    assert len(result.output.strip().splitlines()) == 1, result.output
+
+
+def test_a_policy_exported_before_the_digest_still_runs(
+    policies: dict[str, Path], tmp_path: Path
+) -> None:
+    path = tmp_path / "older.onnx"
+    onnx.save(without_digest(onnx.load(policies["r-td3"])), path)
+    assert DIGEST_KEY not in OnnxPolicy(path, robot="pendulum").metadata

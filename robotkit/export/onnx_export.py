@@ -35,7 +35,15 @@ from robotkit._version import __version__
 from robotkit.atomic import atomic_write_bytes
 from robotkit.export.gru import GRUStep
 from robotkit.export.tidy import tidy
-from robotkit.runtime.policy import FORMAT_KEY, FORMAT_VERSION, PolicyInfo, open_session
+from robotkit.runtime.policy import (
+    DIGEST_KEY,
+    DIGEST_PLACEHOLDER,
+    FORMAT_KEY,
+    FORMAT_VERSION,
+    PolicyInfo,
+    open_session,
+    seal_digest,
+)
 
 if TYPE_CHECKING:
     import onnxruntime as ort
@@ -243,6 +251,15 @@ def policy_graph(
     set_metadata(model, policy_metadata(policy, source_run))
     onnx.checker.check_model(model, full_check=True)
     return model
+
+
+def _sealed(data: bytes) -> bytes:
+    """The serialised model ``data`` with the digest of its final bytes in its metadata
+    (``robotkit.runtime.policy.DIGEST_KEY``), which every load of the file verifies."""
+    model = onnx.load_from_string(data)
+    metadata = {prop.key: prop.value for prop in model.metadata_props}
+    set_metadata(model, {**metadata, DIGEST_KEY: DIGEST_PLACEHOLDER})
+    return seal_digest(model.SerializeToString())
 
 
 def set_metadata(model: onnx.ModelProto, metadata: Mapping[str, str]) -> None:
@@ -487,7 +504,7 @@ def export_policy(
                 observations,
                 policy.discrete,
             )
-    atomic_write_bytes(path, data)
+    atomic_write_bytes(path, _sealed(data))
     info = PolicyInfo.from_metadata(
         {prop.key: prop.value for prop in onnx.load(path, load_external_data=False).metadata_props},
         str(path),

@@ -12,6 +12,7 @@ This package never imports torch (a test runs it where importing torch fails).
 from __future__ import annotations
 
 from robotkit.runtime.policy import (
+    DIGEST_KEY,
     FORMAT_KEY,
     FORMAT_VERSION,
     REQUIRED_KEYS,
@@ -27,6 +28,7 @@ from robotkit.runtime.policy import (
 from robotkit.runtime.shipped import ShippedPolicy, ShippedPolicyError, load_shipped, shipped_names
 
 __all__ = [
+    "DIGEST_KEY",
     "FORMAT_KEY",
     "FORMAT_VERSION",
     "REQUIRED_KEYS",

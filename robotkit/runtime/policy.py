@@ -19,8 +19,10 @@ state buffers swap roles every step, so nothing is copied or allocated per step)
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +57,50 @@ class RobotMismatchError(ValueError):
 
 class ObservationError(ValueError):
     """An observation of the wrong shape, dtype or with non-finite values."""
+
+
+DIGEST_KEY = "robotkit_sha256"
+"""Metadata key whose value, ``sha256:<hex>``, is the SHA-256 of the whole file (weights,
+graph and metadata) with that hex written as zeros: :func:`seal_digest` writes it at export,
+:func:`check_digest` verifies it before a policy runs. Files exported before it existed
+carry none and load unchecked."""
+
+DIGEST_PLACEHOLDER = "sha256:" + "0" * 64
+"""What an exporter sets ``DIGEST_KEY`` to before :func:`seal_digest`."""
+# the metadata entry as protobuf writes it: field 1 (key) and field 2 (value), both
+# length-delimited; 15 and 71 are the lengths of the key and of ``sha256:<64 hex>``
+_DIGEST_ENTRY = re.compile(
+    re.escape(b"\x0a\x0f" + DIGEST_KEY.encode() + b"\x12\x47sha256:") + rb"([0-9a-f]{64})"
+)
+
+
+def seal_digest(data: bytes) -> bytes:
+    """``data`` (a serialised model whose metadata holds ``DIGEST_KEY`` set to
+    ``DIGEST_PLACEHOLDER``) with the placeholder replaced by the file's digest."""
+    entries = list(_DIGEST_ENTRY.finditer(data))
+    if len(entries) != 1 or entries[0].group(1) != b"0" * 64:
+        raise ValueError(f"the model does not hold exactly one {DIGEST_KEY} placeholder")
+    digest = hashlib.sha256(data).hexdigest().encode()
+    start, end = entries[0].span(1)
+    return data[:start] + digest + data[end:]
+
+
+def check_digest(path: Path, data: bytes) -> bool:
+    """Whether the file's content (``data``, read from ``path``) carries a digest;
+    :class:`PolicyFileError` naming the file if it does and the content does not match."""
+    entries = list(_DIGEST_ENTRY.finditer(data))
+    if not entries:
+        if DIGEST_KEY.encode() in data:
+            raise PolicyFileError(f"{path} is damaged: its {DIGEST_KEY} metadata is garbled")
+        return False
+    start, end = entries[-1].span(1)
+    recorded = data[start:end].decode()
+    if hashlib.sha256(data[:start] + b"0" * 64 + data[end:]).hexdigest() != recorded:
+        raise PolicyFileError(
+            f"{path} is damaged: its content does not match the SHA-256 in its metadata "
+            "(changed or flipped bytes, e.g. in the weights); export it again"
+        )
+    return True
 
 
 @dataclass(frozen=True)
@@ -132,13 +178,18 @@ def session_options(threads: int = 1) -> ort.SessionOptions:
 
 
 def open_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
-    """An onnxruntime session on ``path``; :class:`PolicyFileError` if it is not ONNX."""
+    """An onnxruntime session on ``path``; :class:`PolicyFileError` if it is empty, not
+    ONNX, or its content does not match the digest in its metadata (:data:`DIGEST_KEY`)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no policy file at {path}")
+    data = path.read_bytes()
+    if not data:
+        raise PolicyFileError(f"{path} is empty")
+    check_digest(path, data)
     try:
         return ort.InferenceSession(
-            str(path), session_options(threads), providers=["CPUExecutionProvider"]
+            data, session_options(threads), providers=["CPUExecutionProvider"]
         )
     except Exception as error:  # onnxruntime raises its own, unexported exception types
         first_line = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
