@@ -54,6 +54,13 @@ def _kib(size: int) -> str:
     help="onnx: one .onnx file for robotkit run; firmware: -o names a folder that gets "
     "policy.rkp (the blob the board runs itself) and policy.json.",
 )
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write the export even when int8 moves actions by more than 0.05 (of [-1, 1]) "
+    "against float, or the ESP32-S2 estimate of a step exceeds the control period "
+    "(firmware); it is then written with a warning.",
+)
 def export(
     run_dir: Path,
     output: Path | None,
@@ -61,6 +68,7 @@ def export(
     ship_name: str | None,
     quantize: str | None,
     target: str,
+    force: bool,
 ) -> None:
     """Export the policy of the training run RUN_DIR to one ONNX file.
 
@@ -70,6 +78,7 @@ def export(
     """
     try:
         from robotkit.export import export_run
+        from robotkit.export.onnx_export import int8_problem
     except ImportError as error:
         raise click.ClickException(
             f"robotkit export needs torch and onnx ({error}); pip install 'robotkit[train]'"
@@ -83,10 +92,10 @@ def export(
         return
     assert output is not None
     if target == "firmware":
-        _export_firmware(run_dir, output, checkpoint, quantize or "float32")
+        _export_firmware(run_dir, output, checkpoint, quantize or "float32", force)
         return
     try:
-        result = export_run(run_dir, output, checkpoint=checkpoint, quantize=quantize)
+        result = export_run(run_dir, output, checkpoint=checkpoint, quantize=quantize, force=force)
     except (ValueError, FileNotFoundError) as error:
         raise click.ClickException(str(error)) from error
     info = result.info
@@ -99,25 +108,37 @@ def export(
     click.echo(f"onnxruntime vs torch {what}: {result.parity.describe()}")
     if result.quantization_error is not None:
         click.echo(f"int8 vs float {what}: {result.quantization_error.describe()}")
+        problem = int8_problem(result.quantization_error, info.discrete)
+        if problem is not None:  # written only because --force was given
+            click.echo(f"warning: {problem}; written because of --force", err=True)
 
 
-def _export_firmware(run_dir: Path, folder: Path, checkpoint: str, weights: str) -> None:
-    from robotkit.export.firmware import esp32s2_step_estimate, export_firmware_run
+def _export_firmware(
+    run_dir: Path, folder: Path, checkpoint: str, weights: str, force: bool
+) -> None:
+    from robotkit.export.firmware import export_firmware_run
 
     try:
-        blob, card = export_firmware_run(run_dir, folder, checkpoint, weights)
+        written = export_firmware_run(run_dir, folder, checkpoint, weights, force=force)
     except (ValueError, FileNotFoundError) as error:
         raise click.ClickException(str(error)) from error
-    estimate = esp32s2_step_estimate(card)
+    card, check = written.card, written.check
+    estimate = check.estimate
     where = "SRAM" if estimate.in_sram else "flash (streamed through the cache)"
     click.echo(
-        f"wrote {blob} ({_kib(card.blob_bytes)}, {weights} weights {_kib(card.weight_bytes)}) "
-        f"and {folder / 'policy.json'}: {card.algo} policy for the {card.robot}"
+        f"wrote {written.blob_path} ({_kib(card.blob_bytes)}, {weights} weights "
+        f"{_kib(card.weight_bytes)}) and {folder / 'policy.json'}: {card.algo} policy for the "
+        f"{card.robot}"
     )
+    if check.int8_error is not None:
+        click.echo(f"int8 vs float32 on the board's runner: {check.int8_error.describe()}")
     click.echo(
         f"ESP32-S2 estimate: {card.macs_per_step:,} multiply-adds a step, weights in {where}, "
-        f"about {estimate.total_ms:.1f} ms of the control period (docs/deployment.md)"
+        f"about {estimate.total_ms:.1f} ms of the {check.control_period_ms:.0f} ms control "
+        "period (docs/deployment.md)"
     )
+    for problem in check.problems:  # written only because --force was given
+        click.echo(f"warning: {problem}; written because of --force", err=True)
 
 
 def _ship(run_dir: Path, name: str, checkpoint: str) -> None:

@@ -19,6 +19,7 @@ import struct
 import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from torch import nn
@@ -27,6 +28,7 @@ from robotkit.agents.encoder import GRUEncoder, IdentityEncoder
 from robotkit.agents.networks import DeterministicActor, GaussianActor, QNetwork
 from robotkit.agents.policy import TorchPolicy
 from robotkit.atomic import atomic_write_bytes, atomic_write_text
+from robotkit.export.onnx_export import ActionError, compare, episode_observations, int8_problem
 from robotkit.protocol import RobotKind
 from robotkit.runtime.board import (
     FLAG_PREVIOUS_ACTION,
@@ -43,6 +45,7 @@ from robotkit.runtime.board import (
     OUTPUT_ACTIONS,
     OUTPUT_ARGMAX,
     WEIGHT_FORMATS,
+    BoardPolicy,
 )
 
 BLOB_NAME = "policy.rkp"
@@ -245,16 +248,105 @@ def export_firmware(
 
 
 def export_firmware_run(
-    run_dir: str | Path, directory: str | Path, checkpoint: str = "latest", weights: str = "float32"
-) -> tuple[Path, FirmwarePolicy]:
-    """:func:`export_firmware` of the acting policy of the training run in ``run_dir``."""
+    run_dir: str | Path,
+    directory: str | Path,
+    checkpoint: str = "latest",
+    weights: str = "float32",
+    force: bool = False,
+) -> FirmwareExport:
+    """:func:`export_firmware` of the acting policy of the training run in ``run_dir``,
+    checked first (:func:`check_firmware`): a blob whose int8 actions move beyond the
+    tolerance, or whose ESP32-S2 estimate exceeds the robot's control period, raises
+    :class:`FirmwareExportError` and writes nothing, unless ``force``."""
     from robotkit.train.rundir import load_policy
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"no run directory at {run_dir}")
     policy = load_policy(run_dir, checkpoint)
-    return export_firmware(policy, directory, weights, source_run=f"{run_dir.name}/{checkpoint}")
+    blob, card = firmware_blob(policy, weights)
+    float_blob = firmware_blob(policy, "float32")[0] if weights == "int8" else None
+    check = check_firmware(blob, card, float_blob)
+    if check.problems and not force:
+        raise FirmwareExportError(
+            f"{'; '.join(check.problems)}: nothing written to {directory} (--force writes "
+            "it anyway)"
+        )
+    path, card = export_firmware(
+        policy, directory, weights, source_run=f"{run_dir.name}/{checkpoint}"
+    )
+    return FirmwareExport(path, card, check)
+
+
+@dataclass(frozen=True)
+class FirmwareCheck:
+    """What a blob was measured against before it is written."""
+
+    estimate: StepEstimate
+    control_period_ms: float
+    """The robot's control period: the board steps the policy once per tick."""
+    int8_error: ActionError | None
+    """int8 against float32 weights over one twin episode, both in the board's arithmetic
+    (:class:`robotkit.runtime.board.BoardPolicy`); None for float32 blobs."""
+    problems: tuple[str, ...]
+    """One line each: what exceeds its limit (empty: all within)."""
+
+
+@dataclass(frozen=True)
+class FirmwareExport:
+    """What :func:`export_firmware_run` wrote and what it checked."""
+
+    blob_path: Path
+    card: FirmwarePolicy
+    check: FirmwareCheck
+
+
+def check_firmware(
+    blob: bytes, card: FirmwarePolicy, float_blob: bytes | None = None, seed: int = 0
+) -> FirmwareCheck:
+    """Measure ``blob`` (described by ``card``) against the board's limits: the ESP32-S2
+    step estimate against the robot's control period, and, for int8 weights, its actions
+    against ``float_blob`` (the same policy with float32 weights) over one twin episode
+    (:data:`robotkit.export.onnx_export.INT8_ACTION_TOLERANCE`)."""
+    from robotkit.robots import get_robot
+
+    estimate = esp32s2_step_estimate(card)
+    period_ms = get_robot(card.robot).control_period_s * 1e3
+    problems = []
+    if estimate.total_ms > period_ms:
+        problems.append(
+            f"the ESP32-S2 estimate, about {estimate.total_ms:.1f} ms a step, exceeds the "
+            f"{card.robot}'s {period_ms:.0f} ms control period"
+        )
+    int8_error = None
+    if card.weights == "int8":
+        if float_blob is None:
+            raise ValueError("an int8 blob is checked against its float32 twin: pass float_blob")
+        int8_error = _int8_error(blob, float_blob, card, seed)
+        problem = int8_problem(int8_error, card.algo.endswith("dqn"))
+        if problem is not None:
+            problems.append(problem)
+    return FirmwareCheck(estimate, period_ms, int8_error, tuple(problems))
+
+
+def _int8_error(blob: bytes, float_blob: bytes, card: FirmwarePolicy, seed: int) -> ActionError:
+    """The int8 blob's actions against the float32 blob's (in [-1, 1], before the action
+    scale) over one twin episode that the float32 one drives."""
+    int8 = BoardPolicy.from_bytes(blob, robot=card.robot)
+    float32 = BoardPolicy.from_bytes(float_blob, robot=card.robot)
+    discrete = card.algo.endswith("dqn")
+
+    def stepper(policy: BoardPolicy) -> Any:
+        def step(observation: np.ndarray) -> tuple[Any, np.ndarray]:
+            action = policy.act(observation)
+            values = np.array([action]) if discrete else policy.previous_action.copy()
+            return action, values
+
+        return step
+
+    observations = episode_observations(card.robot, discrete, stepper(float32), seed=seed)
+    float32.reset()
+    return compare(stepper(float32), stepper(int8), observations, discrete)
 
 
 # -- how long one step takes on the ESP32-S2 ----------------------------------------------

@@ -448,6 +448,31 @@ def compare(first: Any, second: Any, observations: np.ndarray, discrete: bool) -
     )
 
 
+INT8_ACTION_TOLERANCE = 0.05
+"""Largest |int8 − float| action entry (actions in [−1, 1]) an int8 export accepts without
+``--force``: 5% of the range. Stand-in and trained policies measured 0.01-0.03
+(docs/deployment.md); the 1.84 an issue saw meant actions of the opposite sign."""
+INT8_DIFFERING_FRACTION = 0.05
+"""Discrete policies: the largest fraction of steps whose int8 action may differ."""
+
+
+def int8_problem(error: ActionError, discrete: bool) -> str | None:
+    """Why ``error`` (int8 against float over an episode) is too large to use, or None."""
+    if discrete:
+        if error.differing_actions > INT8_DIFFERING_FRACTION * error.steps:
+            return (
+                f"int8 picks another action than float at {error.differing_actions} of "
+                f"{error.steps} steps (more than {INT8_DIFFERING_FRACTION:.0%})"
+            )
+        return None
+    if error.max_abs > INT8_ACTION_TOLERANCE * max(1.0, error.reference_max):
+        return (
+            f"int8 moves actions by up to {error.max_abs:.3g} against float (tolerance "
+            f"{INT8_ACTION_TOLERANCE:g} of the [-1, 1] range)"
+        )
+    return None
+
+
 # -- the entry points ----------------------------------------------------------------------
 
 
@@ -458,12 +483,15 @@ def export_policy(
     source_run: str | None = None,
     decompose_gru: bool = False,
     seed: int = 0,
+    force: bool = False,
 ) -> ExportResult:
     """Write ``policy`` to ``path`` as ONNX and check it against torch over one twin episode.
 
     ``quantize="int8"`` writes the int8 model instead and reports the action error it costs
-    over the same episode. ``decompose_gru`` writes each GRU step as MatMuls (slower in
-    onnxruntime, kept for comparison and for runtimes without the GRU operator).
+    over the same episode; beyond :data:`INT8_ACTION_TOLERANCE` it raises
+    :class:`ExportError` and writes nothing, unless ``force``. ``decompose_gru`` writes each
+    GRU step as MatMuls (slower in onnxruntime, kept for comparison and for runtimes without
+    the GRU operator).
     """
     if quantize is not None and quantize not in QUANTIZATIONS:
         raise ValueError(f"unknown quantisation {quantize!r}; choose one of {QUANTIZATIONS}")
@@ -504,6 +532,9 @@ def export_policy(
                 observations,
                 policy.discrete,
             )
+            problem = int8_problem(quantization_error, policy.discrete)
+            if problem is not None and not force:
+                raise ExportError(f"{problem}; {path} was not written (--force writes it anyway)")
     atomic_write_bytes(path, _sealed(data))
     info = PolicyInfo.from_metadata(
         {prop.key: prop.value for prop in onnx.load(path, load_external_data=False).metadata_props},
@@ -517,6 +548,7 @@ def export_run(
     path: str | Path,
     checkpoint: str = "latest",
     quantize: str | None = None,
+    force: bool = False,
 ) -> ExportResult:
     """Export the acting policy of the training run in ``run_dir`` (see :func:`export_policy`)."""
     from robotkit.train.rundir import load_policy
@@ -526,7 +558,7 @@ def export_run(
         raise FileNotFoundError(f"no run directory at {run_dir}")
     policy = load_policy(run_dir, checkpoint)
     return export_policy(
-        policy, path, quantize=quantize, source_run=_source_name(run_dir, checkpoint)
+        policy, path, quantize=quantize, source_run=_source_name(run_dir, checkpoint), force=force
     )
 
 
