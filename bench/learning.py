@@ -18,7 +18,9 @@ averaged over seeds ± one standard deviation across seeds, the best evaluation,
 steps until an evaluation first reaches the solved return (-200), averaged over the seeds
 that got there, the mean |Δaction| of the last 40 training episodes and the safety trips
 over the run. ``--reference`` adds the model-based swing-up controller's row (10 episodes
-per seed, seeded as the evaluations are). A benchmark prints figures; it asserts nothing.
+per seed, seeded as the evaluations are), ``--reference-mpc`` the sampling planner's
+(``robotkit rollout pendulum --policy mpc``), the upper reference. A benchmark prints
+figures; it asserts nothing.
 """
 
 from __future__ import annotations
@@ -89,15 +91,18 @@ def summarise(run_dirs: list[Path], solved: float, threshold: float = -500.0) ->
     )
 
 
-def reference_row(seeds: list[int], device: str, solved: float) -> Summary:
-    """The swing-up controller: 10 episodes per seed, the first reset seeded as the
-    evaluations' (seed + 100), as one 'final evaluation' per seed."""
+def reference_row(
+    seeds: list[int], device: str, solved: float, policy: str = "swing-up"
+) -> Summary:
+    """A model-based controller (``swing-up``, or ``mpc``: the sampling planner): 10 episodes
+    per seed, the first reset seeded as the evaluations' (seed + 100), as one 'final
+    evaluation' per seed."""
     from robotkit.rollout import RolloutPolicy, run_rollout
 
     means = []
     for seed in seeds:
         results = run_rollout(
-            "pendulum", RolloutPolicy.parse("swing-up"), 10, seed + EVAL_SEED_OFFSET, device=device
+            "pendulum", RolloutPolicy.parse(policy), 10, seed + EVAL_SEED_OFFSET, device=device
         )
         means.append(float(np.mean([r.episode_return for r in results])))
     solved_runs = sum(mean >= solved for mean in means)
@@ -217,6 +222,11 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1, help="runs at once [1]")
     parser.add_argument("--reference", action="store_true", help="add the swing-up row")
     parser.add_argument(
+        "--reference-mpc",
+        action="store_true",
+        help="add the sampling planner's row (about 3 min per seed on 2 busy cores)",
+    )
+    parser.add_argument(
         "--threshold", type=float, default=-500.0, help="a column of steps to this eval [-500]"
     )
     parser.add_argument(
@@ -265,6 +275,8 @@ def main() -> None:
     }
     if args.reference:
         results["swing-up (ref)"] = reference_row(args.seeds, args.device, solved)
+    if args.reference_mpc:
+        results["mpc (ref)"] = reference_row(args.seeds, args.device, solved, "mpc")
     print_table(results, args.threshold)
 
 
