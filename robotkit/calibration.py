@@ -24,7 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from robotkit.atomic import atomic_write_text
+from robotkit.atomic import atomic_write_text, read_json
 from robotkit.protocol.framing import crc16
 from robotkit.protocol.messages import ROBOT_KIND_OF, RobotKind, table
 
@@ -146,7 +146,10 @@ class CalibrationRecord:
         """Read a calibration file; one of an older record version gets the fields added
         since at their defaults (its checksum is of the record it was written as)."""
         try:
-            document: dict[str, Any] = json.loads(Path(path).read_text("utf-8"))
+            document = read_json(Path(path))
+        except ValueError as error:
+            raise CalibrationError(f"calibration file {error}") from None
+        try:
             robot = str(document["robot"])
             version = int(document.get("record_version", 1))
             values = {k: float(v) for k, v in document["values"].items()}

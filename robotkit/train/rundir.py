@@ -49,7 +49,7 @@ import torch
 from robotkit.agents.encoder import GRUEncoder
 from robotkit.agents.policy import TorchPolicy, build_policy
 from robotkit.agents.registry import get_algo
-from robotkit.atomic import atomic_write_text
+from robotkit.atomic import atomic_write_text, read_json
 from robotkit.train.config import TrainConfig
 
 RUN_FORMAT_VERSION = 1
@@ -412,27 +412,6 @@ def load_policy(run_dir: Path, checkpoint: str = "latest") -> TorchPolicy:
 
 
 # -- reading back what a run wrote ---------------------------------------------------------
-
-
-def read_json(path: Path) -> dict[str, Any]:
-    """The JSON object in ``path``; ValueError naming the file if it is missing, empty,
-    cut short or not an object."""
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ValueError(f"{path} is missing") from None
-    except UnicodeDecodeError as error:
-        raise ValueError(f"{path} is damaged: not UTF-8 text ({error.reason})") from None
-    if not text.strip():
-        raise ValueError(f"{path} is empty")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as error:
-        where = "cut short" if error.pos >= len(text.rstrip()) else "damaged"
-        raise ValueError(f"{path} is {where}: not valid JSON ({error.msg})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} is damaged: holds {type(data).__name__}, not a JSON object")
-    return data
 
 
 def load_torch_file(path: Path) -> Any:
