@@ -64,8 +64,9 @@ def read_json(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as error:
-        where = "cut short" if error.pos >= len(text.rstrip()) else "damaged"
-        raise ValueError(f"{path} is {where}: not valid JSON ({error.msg})") from None
+        where = "cut short" if error.pos >= len(text.rstrip()) else "damaged or cut short"
+        at = f"line {error.lineno} column {error.colno}"
+        raise ValueError(f"{path} is {where}: not valid JSON ({error.msg}, {at})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path} is damaged: holds {type(data).__name__}, not a JSON object")
     return data

@@ -290,7 +290,7 @@ def test_corrupt_or_foreign_files_are_refused(
     result = CliRunner().invoke(
         main, ["calibrate", "pendulum", "--device", url, "--restore", str(truncated)]
     )
-    assert f"calibration file {truncated} is cut short" in _one_line_error(result)
+    assert f"calibration file {truncated} is cut short: not valid JSON" in _one_line_error(result)
     assert _record_on("pendulum", url) == old
     good = tmp_path / "good.json"
     wanted = old.replace(servo_trim=0.04)

@@ -25,7 +25,7 @@ def test_a_saved_record_reads_back(saved: Path) -> None:
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda text: text[: len(text) // 2], "is cut short: not valid JSON"),
+        (lambda text: text[: len(text) // 2], "cut short: not valid JSON"),
         (lambda text: "", "is empty"),
         (lambda text: text.replace("0.1", "0.7", 1), "checksum does not match the values"),
         (lambda text: "[1, 2]\n", "is damaged: holds list, not a JSON object"),

@@ -114,3 +114,19 @@ def test_every_shipped_policy_runs_without_torch_and_its_score_holds(name: str) 
     standard_error = score["std"] / math.sqrt(score["episodes"])
     assert np.mean(returns) >= score["mean"] - 3 * standard_error, (returns, score)
     assert (POLICIES_DIR / name / "metrics.csv").is_file()
+
+
+def test_a_truncated_card_or_flipped_policy_is_named(shipped: Path, tmp_path: Path) -> None:
+    policies = copy_of(shipped, tmp_path)
+    card_path = policies / "pendulum-test" / "card.json"
+    text = card_path.read_text()
+    card_path.write_text(text[: len(text) // 2])
+    with pytest.raises(ShippedPolicyError, match=r"card\.json is (damaged or )?cut short"):
+        load_shipped("pendulum-test", policies)
+    card_path.write_text(text)
+    onnx_path = policies / "pendulum-test" / "policy.onnx"
+    data = bytearray(onnx_path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    onnx_path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="does not match the SHA-256 in its metadata"):
+        load_shipped("pendulum-test", policies)

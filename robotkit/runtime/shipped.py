@@ -9,11 +9,11 @@ instead of running. Like the rest of :mod:`robotkit.runtime`, this never imports
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from robotkit.atomic import read_json
 from robotkit.runtime.policy import PolicyInfo, read_info
 
 POLICIES_DIR = Path(__file__).resolve().parent.parent / "policies"
@@ -72,7 +72,10 @@ def load_shipped(name: str, directory: Path = POLICIES_DIR) -> ShippedPolicy:
     if not (folder / CARD).is_file():
         known = ", ".join(shipped_names(directory)) or "none"
         raise ShippedPolicyError(f"no shipped policy {name!r} (shipped: {known})")
-    card = json.loads((folder / CARD).read_text())
+    try:
+        card = read_json(folder / CARD)
+    except ValueError as error:
+        raise ShippedPolicyError(f"shipped policy {name!r}: {error}") from None
     missing = [file for file in (ONNX, METRICS) if not (folder / file).is_file()]
     if missing:
         raise ShippedPolicyError(
