@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -14,6 +16,7 @@ from click.testing import CliRunner
 
 from robotkit.cli import main
 from robotkit.train import loop
+from robotkit.train.callbacks import Callback
 from robotkit.train.config import TrainConfig
 from robotkit.train.report import markdown_table, plot_curves, report
 from robotkit.train.rundir import RunDir
@@ -85,3 +88,34 @@ def test_a_gymnasium_task_row_names_no_device_and_no_safety_trips(tmp_path: Path
     robot_row = next(line for line in table.splitlines() if "pendulum (twin)" in line)
     assert gym_row.startswith("| gym:Pendulum-v1 | td3 |") and gym_row.endswith("| — |")
     assert not robot_row.endswith("| — |")  # the twin's safety loop counts its trips
+
+
+class StopAt(Callback):
+    """Stops the run at ``step``, as Ctrl-C would (a checkpoint is saved there)."""
+
+    def __init__(self, step: int) -> None:
+        self.step = step
+
+    def on_step(self, trainer: Any) -> bool | None:
+        return trainer.step < self.step
+
+
+def test_a_run_stopped_short_of_its_steps_is_not_reported_as_finished(
+    sweep: Path, tmp_path: Path
+) -> None:
+    root = tmp_path / "runs"
+    shutil.copytree(sweep / "td3-seed0", root / "td3-seed0")
+    loop.train(dataclasses.replace(TINY, seed=1), root / "td3-seed1", callbacks=[StopAt(451)])
+    assert RunDir.open(root / "td3-seed1").completed_steps() == 451
+    rows = report([root])
+    assert [(row.label, row.seeds) for row in rows] == [("td3", 1)]
+    done = CliRunner().invoke(main, ["report", str(root)])
+    assert done.exit_code == 0, done.output
+    assert "| pendulum (twin) | td3 | 1 |" in done.output
+    assert "warning: left out 1 run(s) short of their steps: td3-seed1 (451 of 600 steps)" in (
+        done.output
+    )
+    shutil.rmtree(root / "td3-seed0")
+    done = CliRunner().invoke(main, ["report", str(root)])
+    assert done.exit_code == 1
+    assert "no finished runs to report: td3-seed1 (451 of 600 steps) stopped short" in done.output

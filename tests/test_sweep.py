@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -13,6 +16,8 @@ pytest.importorskip("torch")
 from click.testing import CliRunner
 
 from robotkit.cli import main
+from robotkit.train import loop
+from robotkit.train.config import TrainConfig
 from robotkit.train.rundir import RunDir
 from robotkit.train.sweep import (
     SweepSpec,
@@ -20,6 +25,7 @@ from robotkit.train.sweep import (
     parse_option,
     parse_seeds,
     run_sweep,
+    trained_steps,
 )
 
 TINY = ["--option", "warmup-steps=100", "--option", "eval-interval=300", "--option",
@@ -71,14 +77,71 @@ def test_a_rerun_skips_finished_trials_and_resumes_interrupted_ones(tmp_path: Pa
     assert after[: len(before)] == before and after[-1]["steps"] == 600
 
 
-def test_a_failing_trial_is_retried_once_then_reported(tmp_path: Path) -> None:
+def test_a_failing_trial_is_retried_once_then_reported(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # seeding from a folder that is no run passes every check and fails at the trial's start
+    monkeypatch.chdir(tmp_path)
+    loop.train(
+        TrainConfig(algo="td3", steps=300, warmup_steps=100, batch_size=32, hidden=(32, 32),
+                    eval_interval=300, eval_episodes=1, buffer_size=1_000),
+        tmp_path / "src",
+    )  # fmt: skip
+    (tmp_path / "norun").mkdir()
     code, output = sweep(
         tmp_path / "s", "--algo", "td3", "--steps", "300", "--no-ray",
-        "--set", "learning-rate=-1,3e-4",
+        "--set", "seed-replay=norun,src",
     )  # fmt: skip
     assert code != 0, output
-    assert "failed after 2 attempts" in output and "1 trial(s) failed twice" in output
-    assert "learning-rate3e-4-seed0: trained" in output  # the others still ran
+    assert "seed-replaynorun-seed0: failed after 2 attempts: Error: norun is not a robotkit" in (
+        output
+    )
+    assert "1 trial(s) failed twice" in output
+    assert "seed-replaysrc-seed0: trained" in output  # the others still ran
+    assert "sweep: 1/2 trials finished, 1 failed, 300/600 steps (50%)" in output
+    assert "| pendulum (twin) | td3 | 1 |" in output  # the finished one is reported
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algo", "td33"], "Invalid value for '--algo': 'td33' is not one of"),
+        (["--set", "grad-clp=0.1,none"], "No such option '--grad-clp'"),
+        (["--set", "learning-rate=-1,3e-4"], "Invalid value for '--learning-rate'"),
+        (["--option", "hidden=32,x"], "expected comma-separated widths"),
+    ],
+)
+def test_a_misspelt_trial_is_refused_before_any_starts(
+    tmp_path: Path, args: list[str], message: str
+) -> None:
+    code, output = sweep(tmp_path / "s", "--steps", "300", "--no-ray", *args)
+    assert code == 1, output
+    assert output.startswith("Error: trial pendulum-"), output
+    assert message in output and "no trial was started" in output
+    assert len(output.strip().splitlines()) == 1, output
+    assert not (tmp_path / "s").exists()  # no sweep.json, no results.json
+
+
+@pytest.mark.slow  # a sweep process and its trial, each importing torch: about 20 s
+def test_ctrl_c_in_a_sweep_without_ray_keeps_the_running_trial(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    command = [
+        sys.executable, "-m", "robotkit", "sweep", "--robot", "pendulum", "--algo", "td3",
+        *TINY, "--option", "checkpoint-interval=100000", "--steps", "100000", "--no-ray",
+        "--out", str(out),
+    ]  # fmt: skip
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    metrics = out / "pendulum-td3-seed0" / "metrics.csv"
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and metrics.read_text().count("\n") >= 3):
+        assert process.poll() is None, process.stderr.read() if process.stderr else ""
+        assert time.monotonic() < deadline, "the trial recorded no episode within 120 s"
+        time.sleep(0.1)
+    process.send_signal(signal.SIGINT)  # a Ctrl-C reaches the sweep only; it tells the trial
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert "interrupted; the running trial saved a checkpoint" in stderr
+    assert trained_steps(out / "pendulum-td3-seed0") >= 500  # at least one episode kept
 
 
 def test_without_ray_the_sweep_says_it_runs_trials_in_turn(

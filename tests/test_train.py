@@ -122,6 +122,51 @@ def test_cached_features_equal_features_recomputed_from_the_episode(
         torch.testing.assert_close(feature[0], cached, rtol=0, atol=1e-5, msg=f"row {t}")
 
 
+def test_a_silent_device_is_ridden_through(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A device silent at step 123 and back when reopened: the run goes on to its end, the
+    interrupted episode's transitions stay in replay (none bootstrapped across the gap),
+    and faults.csv says what happened."""
+    from robotkit.devices import DeviceTimeout
+
+    real_make_env = loop.make_env
+    opened: list[int] = []
+    silences = [1]
+
+    class SilentOnce:
+        def __init__(self, env):  # type: ignore[no-untyped-def]
+            self.env, self.steps = env, 0
+            opened.append(1)
+
+        def __getattr__(self, name):  # type: ignore[no-untyped-def]
+            return getattr(self.env, name)
+
+        def step(self, action):  # type: ignore[no-untyped-def]
+            self.steps += 1
+            if self.steps == 123 and silences:
+                silences.pop()
+                raise DeviceTimeout("no observation for 0.5 s")
+            return self.env.step(action)
+
+    monkeypatch.setattr(loop, "make_env", lambda config: SilentOnce(real_make_env(config)))
+    config = TrainConfig(
+        algo="td3", steps=700, warmup_steps=100, batch_size=32, hidden=(32, 32),
+        eval_interval=10_000, device_patience_s=30.0,
+    )  # fmt: skip
+    trainer = loop.Trainer(config, tmp_path / "run")
+    result = trainer.run_training()
+    assert result.steps == 700
+    assert len(opened) == 3  # the training env, the evaluation env, the reopened one
+    replay = trainer.replay
+    assert replay.transitions == 700
+    assert not replay.valid[122]  # the interrupted episode's last row: its final observation
+    assert replay.valid[121] and replay.valid[123]
+    rows = (tmp_path / "run" / "faults.csv").read_text().splitlines()
+    assert rows[0] == "steps,time_s,downtime_s,tries,outcome,error"
+    assert rows[1].startswith("122,") and ",resumed,no observation for 0.5 s" in rows[1]
+    episodes = [r for r in RunDir.open(tmp_path / "run").read_metrics() if r["episode_length"] > 0]
+    assert [int(r["episode_length"]) for r in episodes] == [500]  # the cut episode: no row
+
+
 def test_device_timeout_saves_a_checkpoint_and_says_how_to_resume(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -148,13 +193,14 @@ def test_device_timeout_saves_a_checkpoint_and_says_how_to_resume(
         [
             "train", "pendulum", "--algo", "td3", "--steps", "300", "--warmup-steps", "100",
             "--batch-size", "32", "--hidden", "32,32", "--eval-interval", "1000",
-            "--run-dir", str(tmp_path / "run"), "--quiet",
+            "--run-dir", str(tmp_path / "run"), "--quiet", "--device-patience", "0",
         ],
     )  # fmt: skip
     assert result.exit_code == 1
     message = result.output.strip()
     assert len(message.splitlines()) == 1
     assert "went silent at step 122" in message
+    assert "not back within --device-patience 0 s" in message
     assert f"--run-dir {tmp_path / 'run'} --resume" in message
     assert RunDir.open(tmp_path / "run").checkpoint_path().name == "step_000000122"
 

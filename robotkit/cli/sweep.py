@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from robotkit.cli.params import RobotName
+
+if TYPE_CHECKING:
+    from robotkit.train.sweep import SweepSpec
 
 
 @click.command()
@@ -59,6 +63,7 @@ def sweep(
     Rerun the same command to resume: finished trials are skipped, interrupted ones resume
     from their checkpoints, failed ones are retried once and then reported.
     """
+    from robotkit.cli.train import Interrupted
     from robotkit.train.report import markdown_table, report
     from robotkit.train.sweep import (
         SweepSpec,
@@ -80,12 +85,35 @@ def sweep(
             options={**(base.options if base else {}), **fixed},
             axes={**(base.axes if base else {}), **dict(parse_axis(text) for text in axes)},
         )
+        _check_trials(spec, out)
         results = run_sweep(spec, out, address=address, cpus=cpus, use_ray=not no_ray,
                             progress=lambda line: click.echo(line, err=True))  # fmt: skip
-        click.echo(markdown_table(report([out])))
+        bad = failed(results)
+        if len(bad) < len(results):
+            click.echo(markdown_table(report([out])))
+    except KeyboardInterrupt as interrupt:
+        raise Interrupted(
+            "interrupted; the running trial saved a checkpoint: rerun the same command to "
+            "resume the sweep"
+        ) from interrupt
     except (ValueError, OSError) as error:
         raise click.ClickException(str(error).splitlines()[0]) from error
-    bad = failed(results)
     if bad:
         names = ", ".join(r.name for r in bad)
         raise click.ClickException(f"{len(bad)} trial(s) failed twice: {names}")
+
+
+def _check_trials(spec: SweepSpec, out: Path) -> None:
+    """Every trial's ``robotkit train`` command, checked as train checks it (``--dry-run``)
+    before any trial starts: a misspelt algorithm, option or value is one line, and the
+    sweep folder is not touched."""
+    from robotkit.cli.train import train
+
+    for trial in spec.trials():
+        arguments = trial.command(out / trial.name, resume=False)[4:]  # after "robotkit train"
+        try:
+            train.main([*arguments, "--dry-run"], prog_name="robotkit train", standalone_mode=False)
+        except click.ClickException as error:
+            raise click.ClickException(
+                f"trial {trial.name}: {error.format_message()}; no trial was started"
+            ) from error

@@ -351,6 +351,12 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     "pip install 'robotkit[video]').",
 )
 @click.option("--quiet", is_flag=True, help="No progress bar or lines.")
+@click.option(
+    "--dry-run",
+    is_flag=True,
+    help="Check the options and print the resolved config (JSON) without training or "
+    "writing anything.",
+)
 def train(
     robot: str,
     algo: str | None,
@@ -365,6 +371,7 @@ def train(
     tensorboard: bool,
     eval_video: bool,
     quiet: bool,
+    dry_run: bool,
     **options: Any,
 ) -> None:
     """Train ALGO on ROBOT (its MuJoCo twin unless --device names hardware)."""
@@ -422,6 +429,10 @@ def train(
                 task = robot.replace(":", "-").replace("/", "-")
                 run_dir = Path("runs") / f"{task}-{algo}-seed{config.seed}-{stamp}"
 
+        if dry_run:
+            if not quiet:
+                click.echo(planned.to_json(), nl=False)
+            return
         callbacks = _session_callbacks(planned, run_dir, stop_when_solved, tensorboard, eval_video)
         if not quiet:
             click.echo(
@@ -525,11 +536,12 @@ def report(paths: tuple[Path, ...], output: Path | None, curves: Path | None) ->
     runs such as a sweep's): per algorithm and task, final and best evaluation (mean ± std
     over seeds), the top-5 seeds' best, steps until solved, mean abs(Δaction), safety trips."""
     _need_torch()
-    from robotkit.train.report import markdown_table, plot_curves
-    from robotkit.train.report import report as build_report
+    from robotkit.train.report import markdown_table, plot_curves, read_curves, rows_of
+    from robotkit.train.report import stopped_short as short_of
 
     try:
-        rows = build_report(paths)
+        runs = read_curves(paths)
+        rows = rows_of(runs)
         table = markdown_table(rows)
         if output is not None:
             from robotkit.atomic import atomic_write_text
@@ -539,6 +551,10 @@ def report(paths: tuple[Path, ...], output: Path | None, curves: Path | None) ->
     except (ValueError, OSError) as error:
         raise click.ClickException(str(error).splitlines()[0]) from error
     click.echo(table)
+    short = short_of(runs)
+    if short:
+        names = ", ".join(curve.describe_progress() for curve in short)
+        click.echo(f"warning: left out {len(short)} run(s) short of their steps: {names}", err=True)
     for path in [*([output] if output else []), *written]:
         click.echo(f"wrote {path}", err=True)
 

@@ -8,7 +8,14 @@ from os import PathLike
 from typing import Any
 from urllib.parse import parse_qsl, urlparse
 
-from robotkit.devices.base import Action, Device, DeviceError, DeviceTimeout, Reading
+from robotkit.devices.base import (
+    Action,
+    Device,
+    DeviceError,
+    DeviceTimeout,
+    DeviceUnreachable,
+    Reading,
+)
 from robotkit.robots.base import RobotSpec
 
 # URL scheme -> "module:factory"; factories take (spec, url, discrete, **options).
@@ -110,4 +117,12 @@ def _field_value(annotation: str, text: str) -> object:
     return float(text)
 
 
-__all__ = ["Action", "Device", "DeviceError", "DeviceTimeout", "Reading", "make_device"]
+__all__ = [
+    "Action",
+    "Device",
+    "DeviceError",
+    "DeviceTimeout",
+    "DeviceUnreachable",
+    "Reading",
+    "make_device",
+]

@@ -22,6 +22,12 @@ class DeviceTimeout(DeviceError):  # noqa: N818 - the name is a public contract
     """The device went silent (no observation in time, or the broker was lost)."""
 
 
+class DeviceUnreachable(DeviceTimeout):
+    """The link to the device could not be opened (the broker is down, it did not answer):
+    like a silent device, it may come back. A refusal (credentials, another robot) is a
+    plain :class:`DeviceError`: waiting does not mend it."""
+
+
 @dataclass(frozen=True)
 class Reading:
     """One observation message, as the MCU sends it."""

@@ -107,9 +107,10 @@ def default_warmup(family: str, steps: int) -> int:
 
 LEARNERS = ("auto", "inline", "thread")
 
-RESUMABLE_FIELDS = ("steps", "device", "compile_update")
-"""What a resumed run may change: how far it goes, where it runs and whether the update is
-compiled. Everything else shapes the run and stays as recorded."""
+RESUMABLE_FIELDS = ("steps", "device", "compile_update", "device_patience_s")
+"""What a resumed run may change: how far it goes, where it runs, how long it waits for a
+silent device and whether the update is compiled. Everything else shapes the run and stays
+as recorded."""
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 
@@ -215,6 +216,10 @@ class TrainConfig:
     """Env steps between checkpoints (a kill loses at most this many)."""
     torch_threads: int = 1
     """``torch.set_num_threads``: one is fastest for these small networks."""
+    device_patience_s: float = 120.0
+    """How long a device that went silent is waited for (reconnecting with backoff) before
+    the run stops, checkpoint saved; 0 stops at once. 120 s covers a router's or a broker's
+    restart and a board's reboot (``robotkit.train.link``)."""
     tune_allocator: bool = True
     """Raise glibc's malloc trim/mmap thresholds for the process (``robotkit.train.speed``)."""
     flush_denormals: bool = True
@@ -391,6 +396,8 @@ class TrainConfig:
             )
         if not self.exploration_noise >= 0:
             raise ValueError(f"exploration-std must be >= 0, got {self.exploration_noise}")
+        if not self.device_patience_s >= 0:
+            raise ValueError(f"device-patience must be >= 0 s, got {self.device_patience_s}")
         if self.learner not in LEARNERS:
             raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {self.learner!r}")
         if not self.hidden or min(self.hidden) < 1:

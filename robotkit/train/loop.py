@@ -32,11 +32,15 @@ from robotkit.robots import get_robot
 from robotkit.train.callbacks import Callback, EpisodeEnd, Evaluation, overrides_on_step
 from robotkit.train.config import TrainConfig
 from robotkit.train.learner import BackgroundLearner
+from robotkit.train.link import DeviceLink
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import flush_denormals, tune_allocator
 
 log = logging.getLogger(__name__)
+
+FAULT_LOG = "faults.csv"
+"""The run directory's log of device faults (``robotkit.train.link``)."""
 
 EVAL_SEED_OFFSET = 100
 """The eval env is seeded with ``seed + 100`` at every evaluation (as Fujimoto's TD3)."""
@@ -67,6 +71,30 @@ class TrainResult:
     """(steps, eval mean, eval std) of this session's evaluations."""
     stopped_by: str | None = None
     """The class name of the callback that stopped the run early, if one did."""
+
+
+@dataclass
+class EpisodeTally:
+    """The running totals of the episode being collected."""
+
+    total: float = 0.0
+    length: int = 0
+    delta_sum: float = 0.0
+    """Sum of mean |Δcommand| between successive steps."""
+    previous_command: Any = None
+    started_s: float = 0.0
+
+    def restart(self) -> None:
+        self.total, self.length, self.delta_sum = 0.0, 0, 0.0
+        self.previous_command = None
+        self.started_s = time.perf_counter()
+
+    def add(self, reward: float, command: Any) -> None:
+        if self.previous_command is not None:
+            self.delta_sum += float(np.mean(np.abs(command - self.previous_command)))
+        self.previous_command = command
+        self.total += reward
+        self.length += 1
 
 
 class TrainingStopped(RuntimeError):  # noqa: N818 - it is not always an error
@@ -323,21 +351,22 @@ class Trainer:
         c = self.config
         twin = c.device.startswith("twin")
         with self._discarded_if_it_fails():  # a device that cannot be opened, a bad callback
-            env = make_env(c)
+            link = DeviceLink(lambda: make_env(c), c.device_patience_s, self.run.path / FAULT_LOG)
             try:
                 for callback in self.callbacks:
                     callback.on_start(self)
             except BaseException:
-                env.close()
+                link.close()
                 self._end_callbacks(self._result())
                 raise
-        eval_env = make_env(c) if twin else env
+        self.link = link
+        eval_env = make_env(c) if twin else None
         if c.learner_thread():
             assert c.batch_size is not None
             learner_rng = np.random.default_rng(self.rng.integers(2**63))
             self.learner = BackgroundLearner(self.agent, self.replay, c.batch_size, learner_rng)
         try:
-            self._loop(env, eval_env, separate_eval=twin)
+            self._loop(link, eval_env)
             if self.learner is not None:
                 self.learner.drain()
             stopped_early = self.stopped_by is not None and self.step < c.steps
@@ -359,8 +388,8 @@ class Trainer:
             if self.learner is not None:
                 self.learner.close()
                 self.learner = None
-            env.close()
-            if eval_env is not env:
+            link.close()
+            if eval_env is not None:
                 eval_env.close()
             self._end_callbacks(self._result())  # also after a stop by a signal or the device
         return self._result()
@@ -385,9 +414,9 @@ class Trainer:
         if answer is False and self.stopped_by is None:
             self.stopped_by = type(callback).__name__
 
-    def _loop(
-        self, env: gym.Env[Any, Any], eval_env: gym.Env[Any, Any], separate_eval: bool
-    ) -> None:
+    def _loop(self, link: DeviceLink, eval_env: gym.Env[Any, Any] | None) -> None:
+        """Steps until ``config.steps``; ``eval_env`` is the twin's separate evaluation env
+        (a robot, None, evaluates between episodes on ``link.env``)."""
         c = self.config
         assert c.warmup_steps is not None and c.batch_size is not None
         assert c.update_every is not None
@@ -412,33 +441,39 @@ class Trainer:
         def encode(observation: np.ndarray, state: tuple[np.ndarray, ...]) -> Any:
             return stepper.step((observation - obs_mean) / obs_std, state)
 
-        def start_episode() -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        def start_episode(
+            first: np.ndarray | None = None,
+        ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+            """A new episode from ``first`` (where a reconnect left the device) or a reset."""
             # the first session's first reset is seeded with ``seed``; a resumed session's with
             # ``seed + step``; later resets continue the env's own generator
             seed = None
             if not started[0]:
                 seed = c.seed + self.step if self.resumes else c.seed
                 started[0] = True
-            observation, _ = env.reset(seed=seed)
+            if first is None:
+                first = self._reset(link, seed, run_time())
             agent.start_episode()
-            feature, state = encode(observation, stepper.initial_state())
+            feature, state = encode(first, stepper.initial_state())
             with replay_lock:
                 replay.start_episode(feature)
+            tally.restart()
             return feature, state
+
+        def run_time() -> float:
+            return elapsed_base + time.perf_counter() - session_start
 
         learner = self.learner
         replay_lock = learner.replay_lock if learner is not None else contextlib.nullcontext()
         agent_lock = learner.agent_lock if learner is not None else contextlib.nullcontext()
         started = [False]
         eval_due = False
-        feature, state = start_episode()
-        episode_return, episode_length, delta_sum = 0.0, 0, 0.0
-        previous_command: np.ndarray | float | None = None
-        episode_start_time = time.perf_counter()
+        tally = EpisodeTally()
         session_start = time.perf_counter()
+        elapsed_base = self.elapsed_s
+        feature, state = start_episode()
         last_progress, last_progress_step = session_start, self.step
         step_callbacks = [cb for cb in self.callbacks if overrides_on_step(cb)]
-        elapsed_base = self.elapsed_s
         self._clock = (elapsed_base, session_start)
 
         while self.step < c.steps:
@@ -454,19 +489,19 @@ class Trainer:
             if not discrete:
                 state = stepper.observe_action(state, action)
 
-            observation, reward, terminated, truncated, info = env.step(to_env(action))
+            try:
+                observation, reward, terminated, truncated, info = link.env.step(to_env(action))
+            except DeviceTimeout as fault:  # the episode so far stays in replay, as it is
+                reconnected, _ = link.ride_through(fault, self.step, run_time())
+                feature, state = start_episode(reconnected)
+                continue
             feature, state = encode(observation, state)
             episode_end = terminated or truncated
             with replay_lock:
                 replay.add(action, float(reward), terminated, feature, episode_end)
             self.step += 1
 
-            command = command_deltas[action] if discrete else action
-            if previous_command is not None:
-                delta_sum += float(np.mean(np.abs(command - previous_command)))
-            previous_command = command
-            episode_return += float(reward)
-            episode_length += 1
+            tally.add(float(reward), command_deltas[action] if discrete else action)
 
             if self.step >= learning_starts and self.step % c.update_every == 0:
                 if learner is not None:
@@ -477,31 +512,29 @@ class Trainer:
             if episode_end:
                 now = time.perf_counter()
                 self.episode += 1
-                self.last_return = episode_return
+                self.last_return = tally.total
                 with agent_lock:
                     losses = agent.pop_losses()
                 finished = EpisodeEnd(
                     step=self.step,
                     episode=self.episode,
-                    episode_return=episode_return,
-                    length=episode_length,
-                    steps_per_s=episode_length / max(now - episode_start_time, 1e-9),
+                    episode_return=tally.total,
+                    length=tally.length,
+                    steps_per_s=tally.length / max(now - tally.started_s, 1e-9),
                     safety_trips=int(info.get("episode_safety_trips", 0)),
-                    mean_abs_delta_action=delta_sum / max(episode_length - 1, 1),
+                    mean_abs_delta_action=tally.delta_sum / max(tally.length - 1, 1),
                     losses=losses,
                 )
                 self._record_episode(finished, elapsed_base + now - session_start)
+                first = None
                 if eval_due:  # hardware: evaluate between episodes, on the same robot
-                    self._evaluate(eval_env, elapsed_base + now - session_start)
+                    first = self._evaluate_on_robot(link, run_time())
                     eval_due = False
-                feature, state = start_episode()
-                episode_return, episode_length, delta_sum = 0.0, 0, 0.0
-                previous_command = None
-                episode_start_time = time.perf_counter()
+                feature, state = start_episode(first)
 
             if self.step % c.eval_interval == 0:
-                if separate_eval:
-                    self._evaluate(eval_env, elapsed_base + time.perf_counter() - session_start)
+                if eval_env is not None:
+                    self._evaluate(eval_env, run_time())
                 else:
                     eval_due = True
             if self.step % c.checkpoint_interval == 0 or self.step == c.steps:
@@ -521,6 +554,25 @@ class Trainer:
                 break
         self.elapsed_s = elapsed_base + time.perf_counter() - session_start
         self._clock = None
+
+    def _reset(self, link: DeviceLink, seed: int | None, run_time_s: float) -> np.ndarray:
+        """The first observation of an episode on ``link``'s device (reopened if silent)."""
+        try:
+            observation, _ = link.env.reset(seed=seed)
+        except DeviceTimeout as fault:
+            observation, _ = link.ride_through(fault, self.step, run_time_s)
+        return np.asarray(observation)
+
+    def _evaluate_on_robot(self, link: DeviceLink, run_time_s: float) -> np.ndarray | None:
+        """Evaluate on the robot between episodes; an evaluation the device's silence cut
+        short is skipped (and said): then the first observation of the reconnected device."""
+        try:
+            self._evaluate(link.env, run_time_s)
+        except DeviceTimeout as fault:
+            log.warning("the evaluation at step %d was cut short and is skipped", self.step)
+            first, _ = link.ride_through(fault, self.step, run_time_s)
+            return np.asarray(first)
+        return None
 
     def _env_action_map(self) -> Callable[[Any], Any]:
         """Policy units ([-1, 1], stored in replay) to the env's: the identity for every

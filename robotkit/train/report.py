@@ -11,6 +11,11 @@ algorithm has one); each group's seeds give one row:
   got there, with how many did;
 - mean |Δaction| over each run's last 40 training episodes, and the safety trips per run.
 
+Only finished runs count: a run whose last checkpoint is short of its planned ``--steps``
+(stopped by Ctrl-C, a kill or a silent device) is left out of the rows, and
+:func:`stopped_short` names it, unless its last evaluation reached the solved return (what
+``--stop-when-solved`` stops at).
+
 Curves: the evaluation mean against env steps, the mean over seeds with a band of ± one
 standard deviation (the paper's Fig. 2), one PNG per task.
 """
@@ -51,6 +56,21 @@ class RunCurve:
     delta_action: float
     safety_trips: float
     solved_return: float | None
+    steps_done: int = 0
+    """Env steps of the run's last checkpoint."""
+    steps_planned: int = 0
+    """The run's ``--steps``."""
+
+    @property
+    def finished(self) -> bool:
+        """Trained to its planned steps, or stopped where it reached the solved return."""
+        if self.steps_done >= self.steps_planned:
+            return True
+        level = self.solved_return
+        return level is not None and bool(self.eval_means) and self.eval_means[-1] >= level
+
+    def describe_progress(self) -> str:
+        return f"{self.path.name} ({self.steps_done:,} of {self.steps_planned:,} steps)"
 
     @property
     def final(self) -> float:
@@ -154,6 +174,8 @@ def read_curve(path: Path) -> RunCurve:
         if episodes and not gym_task
         else math.nan,  # a Gymnasium task has no safety loop: the column shows —
         solved_return=get_robot(config.robot).solved_return,
+        steps_done=run.completed_steps(),
+        steps_planned=config.steps,
     )
 
 
@@ -238,6 +260,29 @@ def plot_curves(rows: Sequence[ReportRow], folder: Path) -> list[Path]:
     return written
 
 
+def read_curves(paths: Iterable[Path]) -> list[RunCurve]:
+    """The curve of every run directory at or below ``paths``, finished or not."""
+    return [read_curve(path) for path in find_runs(paths)]
+
+
 def report(paths: Iterable[Path]) -> list[ReportRow]:
-    """The rows of every run directory at or below ``paths``."""
-    return group([read_curve(path) for path in find_runs(paths)])
+    """The rows of the finished runs at or below ``paths``; ValueError naming the runs
+    that stopped short if none finished."""
+    return rows_of(read_curves(paths))
+
+
+def rows_of(curves: Sequence[RunCurve]) -> list[ReportRow]:
+    """:func:`group` of the finished ``curves``; ValueError if none finished."""
+    finished = [curve for curve in curves if curve.finished]
+    if not finished:
+        short = ", ".join(curve.describe_progress() for curve in stopped_short(curves))
+        raise ValueError(
+            f"no finished runs to report: {short} stopped short of their planned steps "
+            "(--resume continues each)"
+        )
+    return group(finished)
+
+
+def stopped_short(curves: Sequence[RunCurve]) -> list[RunCurve]:
+    """The ``curves`` of runs short of their planned steps (left out of the rows)."""
+    return [curve for curve in curves if not curve.finished]

@@ -190,6 +190,13 @@ class RunDir:
     def latest_checkpoint(self) -> Path | None:
         return self._pointed("latest")
 
+    def completed_steps(self) -> int:
+        """The env step of the checkpoint ``latest`` names, 0 before the first: where a
+        resume starts (read from the name, not verified)."""
+        name = self._pointer_target("latest") or ""
+        digits = name.removeprefix(STEP_PREFIX)
+        return int(digits) if name.startswith(STEP_PREFIX) and digits.isdigit() else 0
+
     def best_policy_folder(self) -> Path | None:
         """The folder of the best-evaluated policy so far, or None before the first eval."""
         return self._pointed("best")

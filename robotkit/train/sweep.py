@@ -18,6 +18,7 @@ import itertools
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -175,24 +176,27 @@ class TrialResult:
     message: str = ""
 
 
+INTERRUPT_GRACE_S = 300.0
+"""How long an interrupted sweep waits for its running trial to save a checkpoint."""
+
+
 def trained_steps(run_dir: Path) -> int:
-    """Env steps the run in ``run_dir`` has recorded (0 where there is none yet)."""
-    metrics = run_dir / "metrics.csv"
-    if not metrics.is_file():
-        return 0
-    lines = metrics.read_text().strip().splitlines()
-    if len(lines) < 2:
-        return 0
+    """Env steps of the last checkpoint of the run in ``run_dir`` (0 where there is none
+    yet): what a resume keeps, so a trial counts as trained once it reaches its steps."""
+    pointer = run_dir / "checkpoints" / "latest"
     try:
-        return int(float(lines[-1].split(",")[0]))
-    except ValueError:
+        name = pointer.read_text().strip()
+    except (OSError, UnicodeDecodeError):
         return 0
+    digits = name.removeprefix("step_")
+    return int(digits) if name.startswith("step_") and digits.isdigit() else 0
 
 
 def run_trial(trial: Trial, run_dir: Path, attempts: int = 2) -> TrialResult:
     """Train one trial into ``run_dir``: skip it if finished, resume it if it has a
     checkpoint, else start it; one retry after a failure (this function runs inside a Ray
-    task, or in-process without Ray)."""
+    task, or in-process without Ray). A KeyboardInterrupt is passed on to the trial, which
+    saves a checkpoint, and raised once it has."""
     start = time.monotonic()
     if trained_steps(run_dir) >= trial.steps:
         return TrialResult(trial.name, "skipped", 0, 0.0)
@@ -201,13 +205,32 @@ def run_trial(trial: Trial, run_dir: Path, attempts: int = 2) -> TrialResult:
         resume = (run_dir / "checkpoints" / "latest").is_file()
         if not resume:
             shutil.rmtree(run_dir, ignore_errors=True)  # a start that left no checkpoint
-        done = subprocess.run(
-            trial.command(run_dir, resume), capture_output=True, text=True, check=False
-        )
-        if done.returncode == 0:
+        returncode, stderr = _train(trial.command(run_dir, resume))
+        if returncode == 0:
             return TrialResult(trial.name, "done", attempt, time.monotonic() - start)
-        message = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        message = (stderr.strip().splitlines() or ["no message"])[-1]
     return TrialResult(trial.name, "failed", attempts, time.monotonic() - start, message)
+
+
+def _train(command: list[str]) -> tuple[int, str]:
+    """Run one ``robotkit train`` process: (exit status, stderr). It has a session of its
+    own, so a Ctrl-C reaches it once, from here: it then saves its checkpoint, which
+    ``subprocess.run`` would have cut short by killing it."""
+    process = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        _, stderr = process.communicate()
+    except KeyboardInterrupt:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.communicate(timeout=INTERRUPT_GRACE_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        raise
+    return process.returncode, stderr
 
 
 def _ray(address: str | None, cpus: int | None) -> Any:
@@ -237,12 +260,17 @@ def ray_available() -> bool:
 ProgressFn = Callable[[str], None]
 
 
-def _progress_line(trials: Sequence[Trial], out: Path, finished: int) -> str:
+def _progress_line(trials: Sequence[Trial], out: Path, results: Iterable[TrialResult]) -> str:
+    """Trials trained to their steps (failed ones apart) and the steps their checkpoints
+    hold, of the whole sweep."""
+    ended = list(results)
+    bad = len(failed(ended))
     total = sum(t.steps for t in trials)
     done = sum(min(trained_steps(out / t.name), t.steps) for t in trials)
     return (
-        f"sweep: {finished}/{len(trials)} trials finished, {done:,}/{total:,} steps "
-        f"({100.0 * done / max(total, 1):.0f}%)"
+        f"sweep: {len(ended) - bad}/{len(trials)} trials finished"
+        + (f", {bad} failed" if bad else "")
+        + f", {done:,}/{total:,} steps ({100.0 * done / max(total, 1):.0f}%)"
     )
 
 
@@ -275,7 +303,7 @@ def run_sweep(
         for trial in trials:
             results.append(run_trial(trial, out / trial.name))
             progress(describe(results[-1]))
-            progress(_progress_line(trials, out, len(results)))
+            progress(_progress_line(trials, out, results))
     atomic_write_text(out / RESULTS_FILE, json.dumps([asdict(r) for r in results], indent=2))
     return results
 
@@ -320,7 +348,7 @@ def _wait_for_trials(
             progress(describe(result))
         if time.monotonic() - last_line >= interval_s or not pending:
             last_line = time.monotonic()
-            progress(_progress_line(trials, out, len(trials) - len(pending)))
+            progress(_progress_line(trials, out, [r for r in results if r is not None]))
     return [r for r in results if r is not None]
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 from urllib.parse import parse_qs, unquote, urlparse
 
-from robotkit.devices.base import DeviceError
+from robotkit.devices.base import DeviceError, DeviceUnreachable
 from robotkit.protocol.messages import QOS_OF_TOPIC, TOPIC_OF, MessageId
 
 Role = Literal["host", "device"]
@@ -114,8 +114,10 @@ def _probe_tls(address: MqttAddress, context: ssl.SSLContext, timeout_s: float) 
             context.wrap_socket(raw, server_hostname=address.host),
         ):
             pass
-    except (OSError, ssl.SSLError) as error:
+    except ssl.SSLError as error:
         raise DeviceError(f"cannot reach the MQTT broker at {address}: {error}") from None
+    except OSError as error:
+        raise DeviceUnreachable(f"cannot reach the MQTT broker at {address}: {error}") from None
 
 
 class MqttTransport:
@@ -173,8 +175,10 @@ class MqttTransport:
                 client.connect_async(address.host, address.port, keepalive_s)
             else:
                 client.connect(address.host, address.port, keepalive_s)
-        except (OSError, ssl.SSLError) as error:
+        except ssl.SSLError as error:
             raise DeviceError(f"cannot reach the MQTT broker at {address}: {error}") from None
+        except OSError as error:
+            raise DeviceUnreachable(f"cannot reach the MQTT broker at {address}: {error}") from None
         client.loop_start()
         deadline = None if wait_for_broker else time.monotonic() + connect_timeout_s
         while not self._connected.is_set():
@@ -183,7 +187,7 @@ class MqttTransport:
                 raise DeviceError(self._refusal)
             if deadline is not None and time.monotonic() > deadline:
                 self.close()
-                raise DeviceError(
+                raise DeviceUnreachable(
                     f"the MQTT broker at {address} did not answer within {connect_timeout_s:g} s"
                 )
             self._answered.wait(0.05)
