@@ -96,3 +96,17 @@ def test_int8_onnx_that_moves_actions_is_refused(tmp_path: Path) -> None:
     assert code == 0, output
     assert "warning: int8 moves actions" in output
     assert out.is_file()
+
+
+def test_a_firmware_export_goes_again_into_its_existing_folder(tmp_path: Path) -> None:
+    make_run_dir(tmp_path / "run", "td3")
+    out = tmp_path / "board"
+    args = ["export", str(tmp_path / "run"), "--target", "firmware", "-o", str(out)]
+    for _ in range(2):  # the second time, -o is a folder that exists
+        code, output = invoke(*args)
+        assert code == 0, output
+    assert sorted(p.name for p in out.iterdir()) == ["policy.json", "policy.rkp"]
+    code, output = invoke("export", str(tmp_path / "run"), "-o", str(out))
+    assert code == 2 and "-o names the .onnx file to write" in output
+    code, output = invoke(*args[:-1], str(out / "policy.rkp"))
+    assert code == 2 and "writes into a folder" in output

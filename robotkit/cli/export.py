@@ -23,8 +23,9 @@ def _kib(size: int) -> str:
     "-o",
     "--output",
     default=None,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Where to write the policy (.onnx).",
+    type=click.Path(path_type=Path),
+    help="Where to write the policy: a .onnx file, or with --target firmware a folder "
+    "(made if absent; an existing one gets the files replaced).",
 )
 @click.option(
     "--checkpoint",
@@ -91,6 +92,10 @@ def export(
         _ship(run_dir, ship_name, checkpoint)
         return
     assert output is not None
+    if target == "firmware" and output.exists() and not output.is_dir():
+        raise click.UsageError(f"--target firmware writes into a folder; {output} is a file")
+    if target == "onnx" and output.is_dir():
+        raise click.UsageError(f"-o names the .onnx file to write; {output} is a folder")
     if target == "firmware":
         _export_firmware(run_dir, output, checkpoint, quantize or "float32", force)
         return
