@@ -209,6 +209,14 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 @click.option(
     "--device", default=None, help="twin (default), twin://ideal, mqtt://..., serial://..."
 )
+@click.option(
+    "--device-patience",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Seconds to wait for a device that went silent (reconnecting with backoff) before "
+    "the run stops, checkpoint saved; faults go to RUN/faults.csv [120; may change on "
+    "--resume].",
+)
 @click.option("--discrete", is_flag=True, help="Train on the robot's discrete env (dqn, r-dqn).")
 @click.option(
     "--warmup-steps",
@@ -367,6 +375,7 @@ def train(
     device: str | None,
     discrete: bool,
     compile_update: bool | None,
+    device_patience: float | None,
     stop_when_solved: bool,
     tensorboard: bool,
     eval_video: bool,
