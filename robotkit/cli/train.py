@@ -412,6 +412,9 @@ def train(
                 steps=steps or stored.steps,
                 device=device or stored.device,
                 compile_update=compile_update,
+                device_patience_s=stored.device_patience_s
+                if device_patience is None
+                else device_patience,
             )  # the loop takes RESUMABLE_FIELDS from it
             planned = stored.resumed_with(config)
         else:
@@ -424,6 +427,8 @@ def train(
             fields: dict[str, Any] = {_SHAPING[name]: value for name, value in given.items()}
             if steps:
                 fields["steps"] = steps
+            if device_patience is not None:
+                fields["device_patience_s"] = device_patience
             config = TrainConfig(
                 robot=robot,
                 algo=algo,
