@@ -209,14 +209,6 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 @click.option(
     "--device", default=None, help="twin (default), twin://ideal, mqtt://..., serial://..."
 )
-@click.option(
-    "--device-patience",
-    type=click.FloatRange(min=0),
-    default=None,
-    help="Seconds to wait for a device that went silent (reconnecting with backoff) before "
-    "the run stops, checkpoint saved; faults go to RUN/faults.csv [120; may change on "
-    "--resume].",
-)
 @click.option("--discrete", is_flag=True, help="Train on the robot's discrete env (dqn, r-dqn).")
 @click.option(
     "--warmup-steps",
@@ -360,6 +352,14 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 )
 @click.option("--quiet", is_flag=True, help="No progress bar or lines.")
 @click.option(
+    "--config",
+    "config_file",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Settings from a file: TOML naming train's options (warmup-steps = 5000), or a "
+    "run's config.json; options given here win.",
+)
+@click.option(
     "--dry-run",
     is_flag=True,
     help="Check the options and print the resolved config (JSON) without training or "
@@ -375,11 +375,11 @@ def train(
     device: str | None,
     discrete: bool,
     compile_update: bool | None,
-    device_patience: float | None,
     stop_when_solved: bool,
     tensorboard: bool,
     eval_video: bool,
     quiet: bool,
+    config_file: Path | None,
     dry_run: bool,
     **options: Any,
 ) -> None:
@@ -388,6 +388,7 @@ def train(
     from robotkit.agents.fast.compiled import UpdateCompileError
     from robotkit.devices import DeviceError
     from robotkit.train.config import TrainConfig
+    from robotkit.train.config_file import read_config_file
     from robotkit.train.loop import TrainingStopped
     from robotkit.train.loop import train as run_training
     from robotkit.train.rundir import RunDir
@@ -402,6 +403,8 @@ def train(
         if resume:
             if run_dir is None:
                 raise ValueError("--resume needs --run-dir")
+            if config_file is not None:
+                raise ValueError("--config sets up a new run; --resume goes on with the run's own")
             run = RunDir.open(run_dir)
             stored = run.config
             algo = algo or stored.algo
@@ -412,23 +415,27 @@ def train(
                 steps=steps or stored.steps,
                 device=device or stored.device,
                 compile_update=compile_update,
-                device_patience_s=stored.device_patience_s
-                if device_patience is None
-                else device_patience,
             )  # the loop takes RESUMABLE_FIELDS from it
             planned = stored.resumed_with(config)
         else:
-            algo = algo or "r-td3"
+            from_file = read_config_file(config_file, robot) if config_file else {}
+            file_algo, file_seed = from_file.pop("algo", "r-td3"), from_file.pop("seed", 0)
+            file_device, file_compile = (
+                from_file.pop("device", None),
+                from_file.pop("compile_update", None),
+            )
+            algo, device = algo or file_algo, device or file_device
+            seed = file_seed if seed is None else seed
+            compile_update = file_compile if compile_update is None else compile_update
             if discrete and not get_algo(algo).discrete:
                 raise ValueError(
                     f"{algo} needs continuous actions; on the discrete env use "
                     + " or ".join(a for a, i in ALGORITHMS.items() if i.discrete)
                 )
-            fields: dict[str, Any] = {_SHAPING[name]: value for name, value in given.items()}
+            fields: dict[str, Any] = {**from_file}
+            fields.update({_SHAPING[name]: value for name, value in given.items()})
             if steps:
                 fields["steps"] = steps
-            if device_patience is not None:
-                fields["device_patience_s"] = device_patience
             config = TrainConfig(
                 robot=robot,
                 algo=algo,

@@ -1,0 +1,97 @@
+"""``robotkit train ROBOT --config FILE``: settings from a TOML file or a run's config.json,
+with the command line winning; a bad file is one line naming it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from click.testing import CliRunner
+
+from robotkit.cli import main
+from robotkit.train.rundir import RunDir
+
+TOML = """\
+algo = "td3"
+steps = 300
+warmup-steps = 100
+batch_size = 32
+hidden = [16, 16]
+learning-rate = 1e-3
+eval-interval = 150
+eval-episodes = 1
+buffer-size = 2000
+"""
+
+
+def dry_run(*args: str) -> dict[str, object]:
+    result = CliRunner().invoke(main, ["train", "pendulum", *args, "--dry-run"])
+    assert result.exit_code == 0, result.output
+    config: dict[str, object] = json.loads(result.output)
+    return config
+
+
+def test_a_toml_file_sets_the_options_and_the_command_line_wins(tmp_path: Path) -> None:
+    path = tmp_path / "fast.toml"
+    path.write_text(TOML)
+    config = dry_run("--config", str(path))
+    assert (config["algo"], config["steps"], config["warmup_steps"]) == ("td3", 300, 100)
+    assert (config["hidden"], config["learning_rate"]) == ([16, 16], 1e-3)
+    config = dry_run("--config", str(path), "--warmup-steps", "50", "--algo", "sac", "--seed", "3")
+    assert (config["algo"], config["warmup_steps"], config["seed"]) == ("sac", 50, 3)
+    assert config["batch_size"] == 32
+
+
+def test_a_run_s_own_config_json_starts_the_same_run_again(tmp_path: Path) -> None:
+    path = tmp_path / "fast.toml"
+    path.write_text(TOML)
+    first = CliRunner().invoke(
+        main, ["train", "pendulum", "--config", str(path), "--run-dir", str(tmp_path / "a")]
+    )
+    assert first.exit_code == 0, first.output
+    again = CliRunner().invoke(
+        main,
+        ["train", "pendulum", "--config", str(tmp_path / "a" / "config.json"),
+         "--run-dir", str(tmp_path / "b")],
+    )  # fmt: skip
+    assert again.exit_code == 0, again.output
+    assert RunDir.open(tmp_path / "b").config == RunDir.open(tmp_path / "a").config
+    assert "300 steps" in again.output
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        ("typo.toml", "warmup-step = 5\n", "unknown setting 'warmup-step'"),
+        ("type.toml", 'steps = "many"\n', "steps must be int, got 'many'"),
+        ("cut.toml", 'algo = "td3\n', "is not valid TOML"),
+        ("empty.json", "", "empty.json is empty"),
+        ("cut.json", '{"algo": "td3", "ste', "cut.json is damaged or cut short"),
+        ("other.toml", 'robot = "quadruped"\n', "is a config for the quadruped, not the pendulum"),
+        ("notes.txt", "steps = 5\n", "a config file is .toml (or a run's config.json)"),
+    ],
+)
+def test_a_bad_config_file_is_one_line_naming_it(
+    tmp_path: Path, name: str, text: str, message: str
+) -> None:
+    path = tmp_path / name
+    path.write_text(text)
+    result = CliRunner().invoke(main, ["train", "pendulum", "--config", str(path), "--dry-run"])
+    assert result.exit_code == 1
+    assert result.output.startswith(f"Error: {path}"), result.output
+    assert message in result.output
+    assert len(result.output.strip().splitlines()) == 1, result.output
+
+
+def test_config_is_refused_on_resume(tmp_path: Path) -> None:
+    path = tmp_path / "fast.toml"
+    path.write_text(TOML)
+    result = CliRunner().invoke(
+        main, ["train", "pendulum", "--config", str(path), "--run-dir", "x", "--resume"]
+    )
+    assert result.exit_code == 1
+    assert "--config sets up a new run; --resume goes on with the run's own" in result.output
