@@ -242,3 +242,18 @@ def test_a_checkpoint_records_its_files_digests(finished: Path) -> None:
     state = json.loads((finished / "checkpoints" / "step_000000300" / "state.json").read_text())
     assert set(state["files"]) >= {"policy.pt", "agent.pt", "replay/features.npy"}
     assert all(digest.startswith("sha256:") for digest in state["files"].values())
+
+
+def test_the_quadruped_s_eval_prints_the_distance_walked(tmp_path: Path) -> None:
+    from robotkit.agents.policy import build_policy
+
+    config = TrainConfig(robot="quadruped", algo="td3", hidden=(16, 16)).resolved()
+    run = RunDir.create(tmp_path / "quad", config)
+    policy = build_policy(config, run_name=run.name)
+    run.save_checkpoint(10, policy, {}, {"step": 10}, lambda folder: folder.mkdir())
+    code, output = invoke("eval", str(tmp_path / "quad"), "--episodes", "2")
+    assert code == 0, output
+    lines = output.splitlines()
+    assert lines[0].startswith("episode 0: return") and " m" in lines[0]
+    assert "  distance " in lines[1]
+    assert lines[-1].startswith("mean distance ") and lines[-1].endswith(" m per episode")

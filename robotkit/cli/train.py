@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import signal
+import statistics
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -661,6 +662,7 @@ def evaluate_run(
     """Evaluate the policy of RUN_DIR without exploration and print each episode's return."""
     _need_torch()
     from robotkit.devices import DeviceError
+    from robotkit.train.episode_info import EPISODE_FIGURES, LastInfo
     from robotkit.train.loop import EVAL_SEED_OFFSET, evaluate, make_env
     from robotkit.train.rundir import RunDir
     from robotkit.video import VideoError, check_video_target, write_video
@@ -677,10 +679,11 @@ def evaluate_run(
                 raise ValueError(f"--video renders the twin; {config.device} is a robot")
             check_video_target(video)  # before the episodes, not after them
             frames = []
-        env = make_env(config, render_mode="rgb_array" if video else None)
+        env = LastInfo(make_env(config, render_mode="rgb_array" if video else None))
         try:
             first_seed = config.seed + EVAL_SEED_OFFSET if seed is None else seed
             mean, std, returns = evaluate(policy, env, episodes, first_seed, frames)
+            figures = env.episode_figures()
             written = None
             if video is not None and frames:
                 written = write_video(video, frames, env.metadata["render_fps"])
@@ -689,12 +692,22 @@ def evaluate_run(
     except (ValueError, OSError, DeviceError, VideoError) as error:
         raise click.ClickException(str(error).splitlines()[0]) from error
     for index, episode_return in enumerate(returns):
-        click.echo(f"episode {index}: return {episode_return:9.2f}")
+        shown = figures[index] if index < len(figures) else {}
+        extra = "".join(
+            f"  {EPISODE_FIGURES[key][0]} {value:.2f} {EPISODE_FIGURES[key][1]}"
+            for key, value in shown.items()
+        )
+        click.echo(f"episode {index}: return {episode_return:9.2f}{extra}")
     solved_return = get_robot(config.robot).solved_return
     solved = solved_return is not None and mean >= solved_return
     click.echo(
         f"{config.robot} {config.algo}: mean return {mean:.1f} ± {std:.1f} over {episodes} "
         f"episodes{' (solved)' if solved else ''}"
     )
+    for key, (name, unit) in EPISODE_FIGURES.items():
+        values = [episode[key] for episode in figures if key in episode]
+        if values:
+            mean_value, spread = statistics.fmean(values), statistics.pstdev(values)
+            click.echo(f"mean {name} {mean_value:.2f} ± {spread:.2f} {unit} per episode")
     if written is not None:
         click.echo(f"wrote {written}")
