@@ -181,6 +181,7 @@ def test_robotkit_run_on_board_over_a_pty(
     done = CliRunner().invoke(main, [*args, "--episodes", "1"])
     assert done.exit_code == 0, done.output
     assert "on board" in done.output and "the board runs the policy" in done.output
+    assert "uploading: 0 KiB of 0 KiB (100%" in done.output  # a line, at least at the end
     assert "episode 0: return" in done.output
     (tmp_path / "bad.rkp").write_bytes(REFUSED["wrong robot"][0])
     refused = CliRunner().invoke(

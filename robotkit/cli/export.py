@@ -259,7 +259,8 @@ def _on_board_env(path: Path, robot: str, discrete: bool, url: str) -> Any:
     try:
         blob = path.read_bytes()
         started = time.perf_counter()
-        device.upload_policy(blob)
+        click.echo(f"uploading {_kib(len(blob))} to the board", err=True)
+        device.upload_policy(blob, progress=_upload_progress(started))
         device.configure(None, spec.control_period_s)
         device.set_mode(ControlMode.ONBOARD)
         seconds = time.perf_counter() - started
@@ -268,6 +269,30 @@ def _on_board_env(path: Path, robot: str, discrete: bool, url: str) -> Any:
     except BaseException:
         device.close()
         raise
+
+
+UPLOAD_PROGRESS_INTERVAL_S = 2.0
+"""How often an upload's progress line is printed (and once at the end)."""
+
+
+def _upload_progress(started: float) -> Any:
+    """``progress(sent, total)`` for ``upload_policy``: a line every few seconds, so a slow
+    link (MQTT acknowledges each chunk) shows it is moving and how fast."""
+    last = [started]
+
+    def show(sent: int, total: int) -> None:
+        now = time.perf_counter()
+        if now - last[0] < UPLOAD_PROGRESS_INTERVAL_S and sent < total:
+            return
+        last[0] = now
+        rate = sent / max(now - started, 1e-9) / 1024
+        click.echo(
+            f"uploading: {_kib(sent)} of {_kib(total)} ({100 * sent / max(total, 1):.0f}%, "
+            f"{rate:.0f} KiB/s)",
+            err=True,
+        )
+
+    return show
 
 
 def _policy_path(policy: str) -> Path:
