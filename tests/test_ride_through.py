@@ -1,0 +1,123 @@
+"""Training over a real mosquitto rides through a restarted broker and a rebooted board."""
+
+from __future__ import annotations
+
+import csv
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from broker import Mosquitto
+
+pytest.importorskip("torch")
+
+from robotkit.devices.server import DeviceServer, ServerThread
+from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
+from robotkit.devices.twin import make_twin
+from robotkit.robots.pendulum import PENDULUM
+from robotkit.train.config import TrainConfig
+from robotkit.train.loop import Trainer, TrainingStopped, TrainResult
+
+pytestmark = pytest.mark.broker
+
+
+def board(url: str) -> ServerThread:
+    """A served twin: a fresh board (a new MCU, new sequence numbers) each call."""
+    twin = make_twin(PENDULUM, "twin", discrete=False)
+    transport = MqttTransport(MqttAddress.parse(url), role="device", wait_for_broker=True)
+    return ServerThread(DeviceServer(twin, transport, lockstep=True))
+
+
+def train_in_background(
+    trainer: Trainer,
+) -> tuple[threading.Thread, list[TrainResult | BaseException]]:
+    """The run on a thread; its result, or what it raised, lands in the list."""
+    outcome: list[TrainResult | BaseException] = []
+
+    def run() -> None:
+        try:
+            outcome.append(trainer.run_training())
+        except BaseException as error:  # the test reads it
+            outcome.append(error)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    return thread, outcome
+
+
+def wait_for(condition: Callable[[], bool], timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)
+
+
+def faults(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "faults.csv").open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.mark.slow  # about 12 s idle, 26 s on a loaded machine
+def test_training_rides_through_a_broker_restart_and_a_board_reboot(
+    mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    config = TrainConfig(
+        algo="td3", steps=900, warmup_steps=100, batch_size=32, hidden=(32, 32),
+        eval_interval=10**6, checkpoint_interval=10**6, device_patience_s=30.0,
+        device=mosquitto.url(query="period=0&timeout=1"),
+    )  # fmt: skip
+    first_board = board(mosquitto.url())
+    first_board.__enter__()
+    second_board: ServerThread | None = None
+    try:
+        trainer = Trainer(config, tmp_path / "run")
+        thread, results = train_in_background(trainer)
+        wait_for(lambda: trainer.step >= 200)
+        mosquitto.kill()  # the broker crashes ...
+        time.sleep(1.0)
+        mosquitto.start()  # ... and comes back on the same port
+        wait_for(lambda: trainer.step >= 500)
+        first_board.__exit__(None, None, None)  # the board browns out ...
+        second_board = board(mosquitto.url())
+        second_board.__enter__()  # ... and boots again
+        thread.join(timeout=120)
+        assert not thread.is_alive()
+    finally:
+        if second_board is not None:
+            second_board.__exit__(None, None, None)
+        first_board.__exit__(None, None, None)
+    assert len(results) == 1 and isinstance(results[0], TrainResult)
+    assert results[0].steps == 900
+    rows = faults(tmp_path / "run")
+    assert len(rows) >= 2 and {row["outcome"] for row in rows} == {"resumed"}
+    assert any(200 <= int(row["steps"]) < 500 for row in rows)  # the broker's restart
+    assert any(int(row["steps"]) >= 500 for row in rows)  # the board's reboot
+    assert trainer.replay.transitions == 900  # every answered step is kept
+
+
+def test_a_device_that_stays_away_stops_the_run_after_its_patience(
+    mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    config = TrainConfig(
+        algo="td3", steps=900, warmup_steps=100, batch_size=32, hidden=(32, 32),
+        eval_interval=10**6, checkpoint_interval=10**6, device_patience_s=2.0,
+        device=mosquitto.url(query="period=0&timeout=0.5"),
+    )  # fmt: skip
+    served = board(mosquitto.url())
+    served.__enter__()
+    trainer = Trainer(config, tmp_path / "run")
+    thread, outcome = train_in_background(trainer)
+    try:
+        wait_for(lambda: trainer.step >= 150)
+    finally:
+        served.__exit__(None, None, None)
+    thread.join(timeout=60)
+    assert not thread.is_alive()
+    assert len(outcome) == 1 and isinstance(outcome[0], TrainingStopped)
+    assert "not back within --device-patience 2 s" in str(outcome[0])
+    rows = faults(tmp_path / "run")
+    assert rows[-1]["outcome"] == "gave up"
+    assert float(rows[-1]["downtime_s"]) >= 2.0
+    assert (tmp_path / "run" / "checkpoints" / "latest").exists()
