@@ -54,6 +54,15 @@ def wait_for(condition: Callable[[], bool], timeout_s: float = 30.0) -> None:
         time.sleep(0.02)
 
 
+def tiny_run(broker: Mosquitto, patience_s: float, timeout_s: float) -> TrainConfig:
+    """900 td3 steps over ``broker``, evaluating and checkpointing never on their own."""
+    return TrainConfig(
+        algo="td3", steps=900, warmup_steps=100, batch_size=32, hidden=(32, 32),
+        eval_interval=10**6, checkpoint_interval=10**6, device_patience_s=patience_s,
+        device=broker.url(query=f"period=0&timeout={timeout_s:g}"),
+    )  # fmt: skip
+
+
 def faults(run_dir: Path) -> list[dict[str, str]]:
     with (run_dir / "faults.csv").open(newline="") as handle:
         return list(csv.DictReader(handle))
@@ -63,11 +72,7 @@ def faults(run_dir: Path) -> list[dict[str, str]]:
 def test_training_rides_through_a_broker_restart_and_a_board_reboot(
     mosquitto: Mosquitto, tmp_path: Path
 ) -> None:
-    config = TrainConfig(
-        algo="td3", steps=900, warmup_steps=100, batch_size=32, hidden=(32, 32),
-        eval_interval=10**6, checkpoint_interval=10**6, device_patience_s=30.0,
-        device=mosquitto.url(query="period=0&timeout=1"),
-    )  # fmt: skip
+    config = tiny_run(mosquitto, patience_s=30.0, timeout_s=1.0)
     first_board = board(mosquitto.url())
     first_board.__enter__()
     second_board: ServerThread | None = None
@@ -100,11 +105,7 @@ def test_training_rides_through_a_broker_restart_and_a_board_reboot(
 def test_a_device_that_stays_away_stops_the_run_after_its_patience(
     mosquitto: Mosquitto, tmp_path: Path
 ) -> None:
-    config = TrainConfig(
-        algo="td3", steps=900, warmup_steps=100, batch_size=32, hidden=(32, 32),
-        eval_interval=10**6, checkpoint_interval=10**6, device_patience_s=2.0,
-        device=mosquitto.url(query="period=0&timeout=0.5"),
-    )  # fmt: skip
+    config = tiny_run(mosquitto, patience_s=2.0, timeout_s=0.5)
     served = board(mosquitto.url())
     served.__enter__()
     trainer = Trainer(config, tmp_path / "run")
