@@ -87,6 +87,11 @@ def sb3_train(seed: int, steps: int, device: str, eval_interval: int, folder: Pa
                 returns += [episode(None) for _ in range(9)]
                 mean_return, std_return = float(np.mean(returns)), float(np.std(returns))
                 evaluations.append((self.num_timesteps, mean_return, std_return))
+                print(
+                    f"  sb3-td3 seed {seed}: step {self.num_timesteps:,} eval {mean_return:,.1f}",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return True
 
     def episode(reset_seed: int | None) -> float:
@@ -163,9 +168,10 @@ def train_one(run: Run, args: argparse.Namespace) -> str:
         command += ["--eval-interval", str(args.eval_interval)]
     else:
         command = kit_command(run, args)
-    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    # stdout is the run's own; stderr passes through (SB3's evaluations as they come)
+    done = subprocess.run(command, stdout=subprocess.PIPE, text=True, check=False)
     if done.returncode != 0:
-        return f"  {run.learner} seed {run.seed} FAILED: {done.stderr.strip()[-2000:]}"
+        return f"  {run.learner} seed {run.seed} FAILED (exit {done.returncode}; its errors above)"
     if run.learner != "sb3-td3":
         curve = read_curve(run.folder / "run")
         rows = [
