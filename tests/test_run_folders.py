@@ -257,3 +257,20 @@ def test_the_quadruped_s_eval_prints_the_distance_walked(tmp_path: Path) -> None
     assert lines[0].startswith("episode 0: return") and " m" in lines[0]
     assert "  distance " in lines[1]
     assert lines[-1].startswith("mean distance ") and lines[-1].endswith(" m per episode")
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty"])
+def test_seeding_from_a_damaged_replay_names_it_and_leaves_no_run(
+    run_copy: Path, tmp_path: Path, damage: str
+) -> None:
+    for step in (200, 300):
+        DAMAGE[damage](run_copy / "checkpoints" / f"step_{step:09d}" / "replay" / "features.npy")
+    code, output = invoke(
+        "train", "pendulum", *TINY, "--steps", "300", "--seed-replay", str(run_copy),
+        "--run-dir", str(tmp_path / "new"), "--quiet",
+    )  # fmt: skip
+    assert code == 1
+    assert f"Error: {run_copy / 'checkpoints' / 'step_000000300' / 'replay' / 'features.npy'}" in (
+        output
+    )
+    assert not (tmp_path / "new").exists()

@@ -292,7 +292,11 @@ class Trainer:
                 f"{self.config.algo}; seed from a run with the same encoder"
             )
         checkpoint = source.checkpoint_path("latest")
-        self.replay.extend_from(checkpoint / "replay")
+        try:
+            self.replay.extend_from(checkpoint / "replay")
+        except (OSError, ValueError, EOFError, KeyError) as error:
+            detail = str(error).splitlines()[0] if str(error) else type(error).__name__
+            raise ValueError(f"{checkpoint / 'replay'} cannot be read back: {detail}") from error
 
     def _restore(self, folder: Path) -> None:
         """Continue from the (checked, ``RunDir.intact_checkpoint``) checkpoint in
