@@ -210,6 +210,14 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 @click.option(
     "--device", default=None, help="twin (default), twin://ideal, mqtt://..., serial://..."
 )
+@click.option(
+    "--device-patience",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Seconds to wait for a device that went silent (reconnecting with backoff) before "
+    "the run stops, checkpoint saved; faults go to RUN/faults.csv [120; may change on "
+    "--resume].",
+)
 @click.option("--discrete", is_flag=True, help="Train on the robot's discrete env (dqn, r-dqn).")
 @click.option(
     "--warmup-steps",
@@ -376,6 +384,7 @@ def train(
     device: str | None,
     discrete: bool,
     compile_update: bool | None,
+    device_patience: float | None,
     stop_when_solved: bool,
     tensorboard: bool,
     eval_video: bool,
@@ -416,6 +425,9 @@ def train(
                 steps=steps or stored.steps,
                 device=device or stored.device,
                 compile_update=compile_update,
+                device_patience_s=stored.device_patience_s
+                if device_patience is None
+                else device_patience,
             )  # the loop takes RESUMABLE_FIELDS from it
             planned = stored.resumed_with(config)
         else:
@@ -437,6 +449,8 @@ def train(
             fields.update({_SHAPING[name]: value for name, value in given.items()})
             if steps:
                 fields["steps"] = steps
+            if device_patience is not None:
+                fields["device_patience_s"] = device_patience
             config = TrainConfig(
                 robot=robot,
                 algo=algo,
