@@ -224,7 +224,7 @@ def main() -> None:
     parser.add_argument(
         "--reference-mpc",
         action="store_true",
-        help="add the sampling planner's row (about 3 min per seed on 2 busy cores)",
+        help="add the sampling planner's row (70-100 s per seed on 2 busy cores)",
     )
     parser.add_argument(
         "--threshold", type=float, default=-500.0, help="a column of steps to this eval [-500]"

@@ -35,16 +35,18 @@ def test_the_plan_predicts_the_twin_exactly_from_its_own_state() -> None:
     does under it (clairvoyant: the twin's state and the latencies it will draw)."""
     env = make_twin_env()
     twin = env.unwrapped.device  # type: ignore[attr-defined]
-    planner = MpcPlanner(MpcDesign(horizon_periods=8), TwinModel.from_twin(twin))
+    design = MpcDesign(horizon_periods=8, planner_timestep_s=0.005)  # the twin's own step
+    planner = MpcPlanner(design, TwinModel.from_twin(twin))
     start = clairvoyant_start(twin, 8, planner)
     plan = np.random.default_rng(0).uniform(-0.9, 0.9, (1, 8))
-    states, trips = planner.roll(plan, start)
+    rolled = planner.roll(plan, start)
+    states = rolled.states
     pendulum = twin.plant.joint_qpos_address("pendulum")
     for period in range(8):
         twin.step(plan[0, period : period + 1])
         predicted = states[0, (period + 1) * planner.substeps - 1]
         assert predicted[1 + pendulum] == pytest.approx(twin.plant.data.qpos[pendulum], abs=1e-9)
-    assert trips[0] == 0
+    assert rolled.trips[0] == 0
     env.close()
 
 
@@ -79,8 +81,8 @@ def test_plans_are_warm_started_from_the_last_one_shifted() -> None:
     end = best.states[planner.substeps - 1]
     moved = PlanStart(end[1:3].copy(), end[3:5].copy(), float(best.actions[0] * 0.5), 0.0)
     shifted = planner.nominal.copy()
-    states, trips = planner.roll(shifted[None, :], moved)
-    assert planner.plan(moved).cost <= planner.cost(states, trips, moved)[0] + 1e-9
+    rolled = planner.roll(shifted[None, :], moved)
+    assert planner.plan(moved).cost <= planner.cost(rolled, moved)[0] + 1e-9
 
 
 def hanging_energy_gain(steps: int) -> float:
@@ -109,8 +111,8 @@ def test_a_short_planned_rollout_from_hanging_pumps_energy_in() -> None:
 @pytest.mark.slow
 def test_it_swings_up_and_balances_on_the_default_twin() -> None:
     (result,) = run_rollout("pendulum", RolloutPolicy.parse("mpc"), episodes=1, seed=100)
-    assert result.upright_from is not None and result.upright_from < 120, result  # measured 74
-    assert result.episode_return > -400 and result.safety_trips == 0, result  # measured -314
+    assert result.upright_from is not None and result.upright_from < 120, result  # measured 64
+    assert result.episode_return > -400 and result.safety_trips == 0, result  # measured -237
 
 
 def test_the_rollout_prints_the_table_and_the_planning_time() -> None:
@@ -147,3 +149,20 @@ def test_bad_input_is_one_error_line(
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("Error: ") and message in lines[0], lines
     assert not list(tmp_path.iterdir())  # type: ignore[attr-defined]  # nothing written
+
+
+def test_a_catch_is_scored_as_the_lqr_flies_it() -> None:
+    """A plan reaching the catch is charged what the LQR makes of it from there: little
+    from a gentle catch, a miss's cost from one it drops (moving away fast)."""
+    planner = MpcPlanner(MpcDesign(catch_periods=10), TwinModel.from_twin(twin_of()))
+    gentle = np.array([[0.0, 0.2, 0.0, -1.0, 0.0]])
+    lost = np.array([[0.0, 0.29, 0.0, 8.0, 0.0]])
+    assert planner.catch_cost(gentle)[0] < 2.0
+    assert planner.catch_cost(lost)[0] > 50.0
+    start = PlanStart(np.array([0.0, 0.2]), np.array([0.0, -1.0]), 0.0, 0.0)
+    held = planner.roll(np.zeros((1, planner.design.horizon_periods)), start)
+    physics = held.states[:1, 0]
+    assert planner.fly_catch(physics, np.zeros(1))[0] < 2.0
+    away = PlanStart(np.array([0.0, 0.29]), np.array([0.0, 8.0]), 0.0, 0.0)
+    dropped = planner.roll(np.zeros((1, planner.design.horizon_periods)), away).states[:1, 0]
+    assert planner.fly_catch(dropped, np.zeros(1))[0] > 100.0

@@ -15,9 +15,15 @@ reports, by the cross-entropy method (CEM, the class of MJPC's sampling planners
    twin's plans are action indices, drawn from per-period categorical distributions.
 3. **Roll out.** All samples at once with ``mujoco.rollout``, through what lies between the
    host and the servo: the old set point holds for the latency, then the MCU's exponential
-   filter moves it by ``α·(u − f)``, 12 physics substeps to the 60 ms period.
+   filter moves it by ``α·(u − f)``, 6 physics substeps of 10 ms to the 60 ms period.
 4. **Score.** The reward's own cost, θ² + 0.5·ω² per period with ω the period's average (as
    the board derives it), plus a penalty where that average nears the 2 rev/s spin limit.
+   A plan that reaches the catch (``capture_angle_rad``) is scored as the LQR will fly it
+   from there, not by its own open-loop rest: its cost up to the catch, then the LQR's
+   clipped closed loop on the linear balance model (:meth:`MpcPlanner.catch_cost`), and
+   for the cheapest few catches the LQR flown on the nonlinear model itself
+   (:meth:`MpcPlanner.fly_catch`), which charges a catch the LQR would drop as a miss.
+   So the search looks for the earliest catch the LQR can hold.
 5. **Refine and act.** The elites' mean and spread become the next iteration's sampling
    distribution; the best plan found is applied (its first action) and, shifted by one
    period, is the next period's nominal plan (the warm start).
@@ -41,7 +47,15 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from robotkit.control.swingup import Balancer, SwingUpDesign
+from robotkit.control.swingup import (
+    ARM,
+    ARM_VELOCITY,
+    PENDULUM_ANGLE,
+    PENDULUM_VELOCITY,
+    SET_POINT,
+    Balancer,
+    SwingUpDesign,
+)
 from robotkit.robots.pendulum import ARM_RANGE_RAD, ARM_SOFT_LIMIT, PENDULUM, SPIN_LIMIT_REV_S
 
 _TWO_PI = 2.0 * math.pi
@@ -53,15 +67,16 @@ _DELTAS = np.array([action.command_delta for action in PENDULUM.discrete_actions
 class MpcDesign:
     """The planner's settings; the model and the MCU's figures come from the twin."""
 
-    horizon_periods: int = 16
-    """How far each plan looks ahead: 16 periods, 0.96 s, about one swing."""
+    horizon_periods: int = 30
+    """How far each plan looks ahead: 30 periods, 1.8 s, a swing-up's last swing and its
+    catch (16, one swing, missed half the catches that 30 makes)."""
     samples: int = 48
     """Plans rolled out per iteration."""
     iterations: int = 2
     """CEM iterations per control period."""
     elites: int = 6
     """The best plans of an iteration that set the next one's mean and spread."""
-    knot_periods: int = 2
+    knot_periods: int = 3
     """Continuous plans vary on knots this many periods apart (linear in between)."""
     initial_std: float = 0.6
     """Spread of the first iteration's samples about the nominal plan, in action units."""
@@ -81,14 +96,26 @@ class MpcDesign:
     swing_levels: tuple[float, ...] = (-0.85, 0.0, 0.85)
     """Bang-bang proposals: plans that hold one of these, then switch once to another, are
     rolled out beside the samples in the first iteration (``SwingUpPlanner``'s family)."""
-    switch_every: int = 2
+    switch_every: int = 3
     """The proposals switch at multiples of this many periods."""
     capture_angle_rad: float = 0.3
     """|θ| below which the LQR balances."""
+    catch_value: bool = True
+    """Score a plan that reaches ``capture_angle_rad`` as the LQR will fly it from there: its
+    cost up to the catch plus the LQR's closed-loop cost-to-go of the reward from the state
+    it reaches (a quadratic form, :func:`catch_value_matrix`), not the rest of the open-loop
+    plan, which the LQR will not fly."""
+    catch_periods: int = 20
+    """Periods of the LQR's clipped closed loop simulated from a catch (then x'·P·x)."""
+    catch_checks: int = 8
+    """The cheapest catches of each iteration flown again by the LQR on the nonlinear
+    model (:meth:`MpcPlanner.fly_catch`); 0: the linear closed loop's figure only."""
     release_angle_rad: float = 0.9
     """|θ| above which planning takes over again."""
-    planner_timestep_s: float = 0.005
-    """Physics step of the planning model (the twin's own 5 ms by default)."""
+    planner_timestep_s: float = 0.01
+    """Physics step of the planning model: 10 ms, twice the twin's own 5 ms (a plan's θ
+    stays within about 0.01 rad of the 5 ms model's over 30 periods), so that the 30-period
+    horizon costs what 16 periods at 5 ms did."""
     seed: int = 0
     """Seed of the planner's own sampling."""
 
@@ -149,6 +176,24 @@ class Plan:
     """Physics states (time, qpos, qvel) at every planning step."""
 
 
+@dataclass(frozen=True)
+class Rollouts:
+    """What :meth:`MpcPlanner.roll` predicts for a batch of plans."""
+
+    states: np.ndarray
+    """Physics states (time, qpos, qvel) of each plan at every planning step."""
+    set_points: np.ndarray
+    """The filtered set point of each plan in each period (count × horizon)."""
+    over: np.ndarray
+    """Whether each plan's set point went past the soft limit in each period (a trip)."""
+
+    @property
+    def trips(self) -> np.ndarray:
+        """Soft-limit trips of each plan."""
+        trips: np.ndarray = self.over.sum(axis=1)
+        return trips
+
+
 class MpcPlanner:
     """CEM over action plans, rolled out on ``twin``'s model (see the module's docstring)."""
 
@@ -168,6 +213,10 @@ class MpcPlanner:
         self._knots = _knot_weights(design.horizon_periods, design.knot_periods)
         self._rng = np.random.default_rng(design.seed)
         self._omega_n2, _ = _pendulum_figures(self.model)
+        balance = SwingUpDesign(latency_s=twin.latency_s, filter_alpha=twin.filter_alpha)
+        self.balancer = Balancer(balance, twin.model)
+        """The LQR that balances once the plan is caught (designed on the twin's own model)."""
+        self._catch = catch_value_matrix(self.balancer)
         self._proposals = (
             _bang_bang(design) if not discrete else np.empty((0, design.horizon_periods))
         )
@@ -189,10 +238,17 @@ class MpcPlanner:
 
     def commands(self, plans: np.ndarray, start: PlanStart) -> tuple[np.ndarray, np.ndarray]:
         """Per period, the set point the MCU's filter reaches under each plan (count ×
-        horizon), and how far each plan's commands go past the soft limit (its trips)."""
+        horizon), and how many periods each plan's commands go past the soft limit (its
+        trips)."""
+        set_points, over = self._commands(plans, start)
+        trips: np.ndarray = over.sum(axis=1).astype(float)
+        return set_points, trips
+
+    def _commands(self, plans: np.ndarray, start: PlanStart) -> tuple[np.ndarray, np.ndarray]:
+        """(set points, whether each period's went past the soft limit), count × horizon."""
         count, horizon = plans.shape
         set_points = np.empty((count, horizon))
-        trips = np.zeros(count)
+        trips = np.zeros((count, horizon), dtype=bool)
         filtered = np.full(count, start.set_point)
         raw = np.full(count, start.raw_command)
         limit = self.design.action_limit
@@ -203,7 +259,7 @@ class MpcPlanner:
                 raw = plans[:, period]
             filtered = filtered + self.alpha * (raw - filtered)
             over = np.abs(filtered) > limit
-            trips += over
+            trips[:, period] = over
             filtered = np.where(over, np.sign(filtered) * limit, filtered)
             raw = np.where(over, filtered, raw)  # the MCU clamps its command with the set point
             set_points[:, period] = filtered
@@ -227,28 +283,116 @@ class MpcPlanner:
             previous = set_points[:, period]
         return controls
 
-    def roll(self, plans: np.ndarray, start: PlanStart) -> tuple[np.ndarray, np.ndarray]:
-        """(physics states at every step, soft-limit trips) of every plan."""
-        set_points, trips = self.commands(plans, start)
+    def roll(self, plans: np.ndarray, start: PlanStart) -> Rollouts:
+        """Every plan's physics states at every step, set points and soft-limit trips."""
+        set_points, over = self._commands(plans, start)
         controls = self.controls(set_points, start)
         initial = self._initial_state(start)
         states, _ = rollout.rollout(self.model, self.data, initial[None, :], controls)
-        result: np.ndarray = states
-        return result, trips
+        return Rollouts(states, set_points, over)
 
-    def cost(self, states: np.ndarray, trips: np.ndarray, start: PlanStart) -> np.ndarray:
-        """The reward's own cost over the horizon, with ω each period's average."""
-        ends = states[:, self.substeps - 1 :: self.substeps, self._pendulum]
+    def cost(self, rolled: Rollouts, start: PlanStart) -> np.ndarray:
+        """The reward's own cost over the horizon, with ω each period's average, plus the
+        penalties; a plan that reaches the catch is charged to it, then the LQR's
+        cost-to-go from there (``catch_value``)."""
+        states = rolled.states
+        design = self.design
+        steps = self.substeps
+        ends = states[:, steps - 1 :: steps, self._pendulum]
         before = np.concatenate([np.full((len(ends), 1), start.qpos[1]), ends[:, :-1]], axis=1)
         theta = np.arctan2(np.sin(ends), np.cos(ends))
         omega = (ends - before) / PENDULUM.control_period_s / _TWO_PI
-        design = self.design
         spin = np.maximum(0.0, np.abs(omega) - design.spin_margin_rev_s) * design.spin_cost
-        arm = states[:, self.substeps - 1 :: self.substeps, self._arm]
-        total: np.ndarray = (theta**2 + 0.5 * omega**2 + spin + design.arm_cost * arm**2).sum(
-            axis=1
-        )
-        return total + trips * design.spin_cost + design.energy_cost * self._energy(states) ** 2
+        arm = states[:, steps - 1 :: steps, self._arm]
+        stage = theta**2 + 0.5 * omega**2 + spin + design.arm_cost * arm**2
+        stage += rolled.over * design.spin_cost
+        total: np.ndarray = stage.sum(axis=1) + design.energy_cost * self._energy(states) ** 2
+        if not design.catch_value:
+            return total
+        caught = np.abs(theta) < design.capture_angle_rad
+        plans = np.flatnonzero(caught.any(axis=1))
+        if not len(plans):
+            return total
+        period = caught[plans].argmax(axis=1)
+        end = states[plans, (period + 1) * steps - 1]
+        velocity = self._velocity
+        x = np.empty((len(plans), 5))
+        x[:, ARM] = end[:, self._arm]
+        x[:, PENDULUM_ANGLE] = theta[plans, period]
+        x[:, ARM_VELOCITY] = end[:, velocity + self._arm - 1]
+        x[:, PENDULUM_VELOCITY] = end[:, velocity + self._pendulum - 1]
+        x[:, SET_POINT] = rolled.set_points[plans, period]
+        to_catch = np.cumsum(stage[plans], axis=1)[np.arange(len(plans)), period]
+        to_catch -= stage[plans, period]  # the catch's own period is the value's first term
+        total[plans] = to_catch + self.catch_cost(x)
+        if design.catch_checks:
+            # the cheapest catches are flown again, by the LQR on the nonlinear model
+            flown = np.argsort(total[plans])[: design.catch_checks]
+            rows = plans[flown]
+            physics = states[rows, (period[flown] + 1) * steps - 1]
+            set_point = rolled.set_points[rows, period[flown]]
+            total[rows] = to_catch[flown] + self.fly_catch(physics, set_point)
+        return total
+
+    def _balance_state(self, physics: np.ndarray, set_point: np.ndarray) -> np.ndarray:
+        """The LQR's state (arm, θ, their velocities, set point) of physics states."""
+        velocity = self._velocity
+        x = np.empty((len(physics), 5))
+        x[:, ARM] = physics[:, self._arm]
+        pendulum = physics[:, self._pendulum]
+        x[:, PENDULUM_ANGLE] = np.arctan2(np.sin(pendulum), np.cos(pendulum))
+        x[:, ARM_VELOCITY] = physics[:, velocity + self._arm - 1]
+        x[:, PENDULUM_VELOCITY] = physics[:, velocity + self._pendulum - 1]
+        x[:, SET_POINT] = set_point
+        return x
+
+    def fly_catch(self, physics: np.ndarray, set_point: np.ndarray) -> np.ndarray:
+        """The reward's cost from caught physics states (n × state size) on, under the LQR
+        fed the exact state, with the action clipped and through the MCU's filter and the
+        latency, on the planning model itself for ``catch_periods``; then x'·P·x. A catch
+        it drops past ``release_angle_rad`` is charged a hanging, spinning pendulum's cost
+        for every period left."""
+        design, steps = self.design, self.substeps
+        limit = design.action_limit
+        cap = math.pi**2 + 0.5 * SPIN_LIMIT_REV_S**2
+        total = np.zeros(len(physics))
+        dropped = np.zeros(len(physics), dtype=bool)
+        state = physics
+        for _ in range(design.catch_periods):
+            x = self._balance_state(state, set_point)
+            dropped |= np.abs(x[:, PENDULUM_ANGLE]) > design.release_angle_rad
+            stage = x[:, PENDULUM_ANGLE] ** 2 + 0.5 * (x[:, PENDULUM_VELOCITY] / _TWO_PI) ** 2
+            total += np.where(dropped, cap, stage)
+            action = np.clip(-(x @ self.balancer.gain.T)[:, 0], -limit, limit)
+            new = set_point + self.alpha * (action - set_point)
+            controls = np.empty((len(physics), steps, 1))
+            controls[:, : self.mean_late, 0] = (set_point * ARM_RANGE_RAD)[:, None]
+            controls[:, self.mean_late :, 0] = (new * ARM_RANGE_RAD)[:, None]
+            set_point = new
+            rolled, _ = rollout.rollout(self.model, self.data, state, controls)
+            state = rolled[:, -1]
+        x = self._balance_state(state, set_point)
+        value: np.ndarray = np.einsum("ni,ij,nj->n", x, self._catch, x)
+        return total + np.where(dropped, cap * design.horizon_periods, np.minimum(value, cap))
+
+    def catch_cost(self, x: np.ndarray) -> np.ndarray:
+        """The reward's cost from caught states ``x`` (n × 5: arm, θ, their velocities in
+        rad/s, set point) on, under the LQR: its closed loop on the balance model with the
+        action clipped to ``action_limit`` (as the controller clips it) for
+        ``catch_periods``, then x'·P·x (:func:`catch_value_matrix`). A catch the clipped
+        LQR loses grows without bound on the linear model: each period's cost is capped at
+        a hanging, spinning pendulum's."""
+        model, gain, limit = self.balancer.model, self.balancer.gain, self.design.action_limit
+        total = np.zeros(len(x))
+        cap = math.pi**2 + 0.5 * SPIN_LIMIT_REV_S**2
+        for _ in range(self.design.catch_periods):
+            stage = x[:, PENDULUM_ANGLE] ** 2 + 0.5 * (x[:, PENDULUM_VELOCITY] / _TWO_PI) ** 2
+            total += np.minimum(stage, cap)
+            action = np.clip(-(x @ gain.T), -limit, limit)
+            x = x @ model.a.T + action @ model.b.T
+            x = np.clip(x, -1e3, 1e3)
+        value: np.ndarray = np.einsum("ni,ij,nj->n", x, self._catch, x)
+        return total + np.minimum(value, cap * self.design.horizon_periods)
 
     def _energy(self, states: np.ndarray) -> np.ndarray:
         """The pendulum's energy at the horizon's end in units of m·g·l, 0 upright at rest
@@ -296,11 +440,11 @@ class MpcPlanner:
                 if best is None and len(self._proposals):
                     plans = np.vstack([plans, self._proposals])
                     noise = np.vstack([noise, np.zeros((len(self._proposals), noise.shape[1]))])
-            states, trips = self.roll(plans, start)
-            costs = self.cost(states, trips, start)
+            rolled = self.roll(plans, start)
+            costs = self.cost(rolled, start)
             order = np.argsort(costs)
             if best is None or costs[order[0]] < best.cost:
-                best = Plan(plans[order[0]].copy(), float(costs[order[0]]), states[order[0]])
+                best = Plan(plans[order[0]].copy(), float(costs[order[0]]), rolled.states[order[0]])
             elites = order[: design.elites]
             if self.discrete:
                 probabilities = 0.5 * probabilities + 0.5 * _frequencies(plans[elites])
@@ -334,6 +478,23 @@ def _pendulum_figures(model: mujoco.MjModel) -> tuple[float, float]:
     inertia = float(dense[dof, dof])
     weight = abs(float(data.qfrc_bias[dof]))
     return weight / inertia, inertia
+
+
+def catch_value_matrix(balancer: Balancer, iterations: int = 100_000) -> np.ndarray:
+    """P of the reward's cost-to-go x'·P·x under the LQR from a caught state x (arm, θ,
+    their velocities in rad/s, set point): P = Q + A_cl'·P·A_cl on the balance model's
+    closed loop A_cl = A − B·K, Q the reward's θ² + 0.5·(ω / 2π)² per period."""
+    closed = balancer.model.a - balancer.model.b @ balancer.gain
+    q = np.zeros((5, 5))
+    q[PENDULUM_ANGLE, PENDULUM_ANGLE] = 1.0
+    q[PENDULUM_VELOCITY, PENDULUM_VELOCITY] = 0.5 / _TWO_PI**2
+    p = q.copy()
+    for _ in range(iterations):
+        updated = q + closed.T @ p @ closed
+        if np.allclose(updated, p, rtol=1e-12, atol=1e-14):
+            return updated
+        p = updated
+    raise ArithmeticError("the LQR's closed loop is not stable: no cost-to-go")
 
 
 def _bang_bang(design: MpcDesign) -> np.ndarray:
@@ -403,8 +564,7 @@ class MpcController:
         self.design = design or MpcDesign()
         self.discrete = discrete
         self.planner = MpcPlanner(self.design, twin, discrete)
-        balance = SwingUpDesign(latency_s=twin.latency_s, filter_alpha=twin.filter_alpha)
-        self.balancer = Balancer(balance, twin.model)
+        self.balancer = self.planner.balancer
         self.twin = clairvoyant_twin
         self.times = PlanningTimes()
         self.balancing = False
