@@ -159,7 +159,11 @@ def _ship(run_dir: Path, name: str, checkpoint: str) -> None:
 @click.command()
 @click.argument("policy")
 @click.option(
-    "--device", default="twin", show_default=True, help="twin, mqtt://host:port/id, serial://..."
+    "--device",
+    "devices",
+    multiple=True,
+    help="twin, twin://hardware, mqtt://host:port/id, serial://... [twin]; give several for "
+    "a row per device (mean ± std, episodes ended upright, distance).",
 )
 @click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=int)
@@ -174,11 +178,17 @@ def _ship(run_dir: Path, name: str, checkpoint: str) -> None:
     "scores them.",
 )
 def run(
-    policy: str, device: str, episodes: int, seed: int, robot: str | None, on_board: bool
+    policy: str,
+    devices: tuple[str, ...],
+    episodes: int,
+    seed: int,
+    robot: str | None,
+    on_board: bool,
 ) -> None:
     """Run the exported POLICY (an .onnx file, a board blob policy.rkp stepped as the
     board's runner steps it, or the name of a policy shipped with the kit, such as
-    pendulum-r-td3) on its robot and print each episode's return.
+    pendulum-r-td3) on its robot and print each episode's return (with several --device,
+    a row per device).
 
     Needs onnxruntime and numpy only. The robot and action mode come from the file. Also
     prints how long the policy took per step on this host (the control period is the
@@ -186,14 +196,18 @@ def run(
     """
     import numpy as np
 
+    from robotkit.cli.scores import DeviceScore, device_table
     from robotkit.devices import DeviceError
     from robotkit.envs import make_env
+    from robotkit.robots import get_robot
     from robotkit.runtime import OnnxPolicy
     from robotkit.runtime.board import BoardPolicy
 
-    returns: list[float] = []
+    devices = devices or ("twin",)
+    if on_board and len(devices) > 1:
+        raise click.ClickException("--on-board runs on one board: give one --device")
     step_ns: list[int] = []
-    clock = time.perf_counter_ns
+    scores: list[DeviceScore] = []
     try:
         path = _policy_path(policy)
         agent: OnnxPolicy | BoardPolicy = (
@@ -201,41 +215,70 @@ def run(
         )
         robot = robot or agent.info.robot
         agent.check_robot(robot)
-        where = f"{device}, on board" if on_board else device
-        click.echo(f"{agent.info.algo} policy for the {robot} ({path.name}) on {where}")
-        if on_board:
-            env = _on_board_env(path, robot, agent.info.discrete, device)
-        else:
-            env = make_env(robot, agent.info.discrete, device)
-        # on board, the action sent each step only paces the host: the board's policy acts
-        placeholder = 0 if agent.info.discrete else np.zeros(agent.info.action_dim, np.float32)
-        try:
-            for episode in range(episodes):
-                observation, info = env.reset(seed=seed if episode == 0 else None)
-                agent.reset()
-                total, steps, done = 0.0, 0, False
-                while not done:
-                    started = clock()
-                    action = placeholder if on_board else agent.act(observation)
-                    step_ns.append(clock() - started)
-                    observation, reward, terminated, truncated, info = env.step(action)
-                    total, steps = total + float(reward), steps + 1
-                    done = terminated or truncated
-                returns.append(total)
+        for device in devices:
+            where = f"{device}, on board" if on_board else device
+            click.echo(f"{agent.info.algo} policy for the {robot} ({path.name}) on {where}")
+            if on_board:
+                env = _on_board_env(path, robot, agent.info.discrete, device)
+            else:
+                env = make_env(robot, agent.info.discrete, device)
+            try:
+                played = _play(agent, env, get_robot(robot), episodes, seed, on_board, step_ns)
+            finally:
+                env.close()
+            scores.append(DeviceScore(device, tuple(played)))
+            returns = [episode.episode_return for episode in played]
+            if len(returns) > 1:
                 click.echo(
-                    f"episode {episode}: return {total:9.2f}  steps {steps}  "
-                    f"safety trips {info.get('episode_safety_trips', 0)}"
+                    f"mean return over {len(returns)} episodes: {sum(returns) / len(returns):.2f}"
                 )
-        finally:
-            env.close()
     except (ValueError, FileNotFoundError, DeviceError) as error:
         raise click.ClickException(str(error)) from error
-    if len(returns) > 1:
-        click.echo(f"mean return over {len(returns)} episodes: {sum(returns) / len(returns):.2f}")
+    if len(scores) > 1:
+        for line in device_table(scores):
+            click.echo(line)
     if on_board:
         return
     p50, p99 = np.percentile(np.array(step_ns) / 1e3, [50, 99])
     click.echo(f"policy step on this host: p50 {p50:.0f} µs, p99 {p99:.0f} µs")
+
+
+def _play(
+    agent: Any,
+    env: Any,
+    spec: Any,
+    episodes: int,
+    seed: int,
+    on_board: bool,
+    step_ns: list[int],
+) -> list[Any]:
+    """``episodes`` episodes of ``agent`` on ``env`` (the first reset seeded), each printed;
+    their scores. The time of each of the policy's steps goes into ``step_ns``."""
+    import numpy as np
+
+    from robotkit.cli.scores import EpisodeScore, episode_score
+
+    clock = time.perf_counter_ns
+    # on board, the action sent each step only paces the host: the board's policy acts
+    placeholder = 0 if agent.info.discrete else np.zeros(agent.info.action_dim, np.float32)
+    played: list[EpisodeScore] = []
+    for episode in range(episodes):
+        observation, info = env.reset(seed=seed if episode == 0 else None)
+        agent.reset()
+        total, steps, done = 0.0, 0, False
+        while not done:
+            started = clock()
+            action = placeholder if on_board else agent.act(observation)
+            step_ns.append(clock() - started)
+            observation, reward, terminated, truncated, info = env.step(action)
+            total, steps = total + float(reward), steps + 1
+            done = terminated or truncated
+        played.append(episode_score(spec, total, observation, info))
+        click.echo(
+            f"episode {episode}: return {total:9.2f}  steps {steps}  "
+            f"safety trips {info.get('episode_safety_trips', 0)}"
+        )
+    return played
 
 
 def _on_board_env(path: Path, robot: str, discrete: bool, url: str) -> Any:

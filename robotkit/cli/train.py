@@ -647,6 +647,45 @@ def encoder_memory(
     click.echo(report.describe())
 
 
+def _evaluate_on_devices(
+    run_dir: Path, episodes: int, checkpoint: str, seed: int | None, devices: tuple[str, ...]
+) -> None:
+    """``eval`` with several devices: each device's episodes, then the table."""
+    from robotkit.cli.scores import DeviceScore, device_table, episode_score
+    from robotkit.devices import DeviceError
+    from robotkit.train.episode_info import LastInfo
+    from robotkit.train.loop import EVAL_SEED_OFFSET, evaluate, make_env
+    from robotkit.train.rundir import RunDir
+
+    scores = []
+    try:
+        run = RunDir.open(run_dir)
+        policy = run.load_policy(checkpoint)
+        spec = get_robot(run.config.robot)
+        first_seed = run.config.seed + EVAL_SEED_OFFSET if seed is None else seed
+        for device in devices:
+            env = LastInfo(make_env(dataclasses.replace(run.config, device=device)))
+            try:
+                _, _, returns = evaluate(policy, env, episodes, first_seed)
+                ends = env.episodes()
+            finally:
+                env.close()
+            score = DeviceScore(
+                device,
+                tuple(
+                    episode_score(spec, episode_return, observation, info)
+                    for episode_return, (observation, info) in zip(returns, ends, strict=True)
+                ),
+            )
+            scores.append(score)
+            click.echo(f"{device}: mean return {score.cells()[1]} over {episodes} episodes")
+    except (ValueError, OSError, DeviceError) as error:
+        raise click.ClickException(str(error).splitlines()[0]) from error
+    click.echo(f"{run.config.robot} {run.config.algo}, first reset seeded {first_seed}:")
+    for line in device_table(scores):
+        click.echo(line)
+
+
 @click.command("eval")
 @click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
@@ -657,7 +696,13 @@ def encoder_memory(
     help="'latest', 'best' or a step_... folder.",
 )
 @click.option("--seed", type=int, default=None, help="Seed of the first reset [the run's + 100].")
-@click.option("--device", default=None, help="twin, mqtt://..., serial://... [the run's device].")
+@click.option(
+    "--device",
+    "devices",
+    multiple=True,
+    help="twin, twin://hardware, mqtt://..., serial://... [the run's device]; give several "
+    "for a row per device (mean ± std, episodes ended upright, distance).",
+)
 @click.option(
     "--video",
     type=click.Path(path_type=Path),
@@ -670,11 +715,18 @@ def evaluate_run(
     episodes: int,
     checkpoint: str,
     seed: int | None,
-    device: str | None,
+    devices: tuple[str, ...],
     video: Path | None,
 ) -> None:
-    """Evaluate the policy of RUN_DIR without exploration and print each episode's return."""
+    """Evaluate the policy of RUN_DIR without exploration and print each episode's return
+    (with several --device: a row per device)."""
     _need_torch()
+    if len(devices) > 1:
+        if video is not None:
+            raise click.ClickException("--video records one device: give one --device")
+        _evaluate_on_devices(run_dir, episodes, checkpoint, seed, devices)
+        return
+    device = devices[0] if devices else None
     from robotkit.devices import DeviceError
     from robotkit.train.episode_info import EPISODE_FIGURES, LastInfo
     from robotkit.train.loop import EVAL_SEED_OFFSET, evaluate, make_env

@@ -116,6 +116,11 @@ class RobotSpec:
         """Reward for arriving at ``observation``; ``previous`` is None on the first step."""
         raise NotImplementedError
 
+    def upright(self, observation: np.ndarray) -> bool | None:
+        """Whether ``observation`` shows the task's goal pose held (the pendulum up); None
+        for a robot whose task has no such pose."""
+        return None
+
     def observation_table(self) -> str:
         """The observation layout as a Markdown table (used in docstrings and docs)."""
         rows = ["| index | name | unit | range | description |", "|---|---|---|---|---|"]

@@ -49,8 +49,15 @@ ENCODER_COUNTS = 1024
 """The pendulum encoder is a 10-bit absolute encoder."""
 
 
+UPRIGHT_RAD = 0.3
+"""|θ| below this counts as upright: where the kit's LQR balances (``robotkit.control``)."""
+
+
 class PendulumSpec(RobotSpec):
     """Reward of the paper: R = -θ² - 0.5·ω²."""
+
+    def upright(self, observation: np.ndarray) -> bool | None:
+        return abs(pendulum_angle(observation)) < UPRIGHT_RAD
 
     def reward(self, observation: np.ndarray, previous: np.ndarray | None) -> RewardBreakdown:
         theta = pendulum_angle(observation)
