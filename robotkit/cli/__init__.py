@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "flash": "robotkit.cli.firmware:flash",
     "bench": "robotkit.cli.bench:bench",
     "bom": "robotkit.cli.bom:bom",
+    "broker": "robotkit.cli.broker:broker",
 }
 
 
