@@ -29,7 +29,7 @@ from typing import Literal
 from urllib.parse import quote
 
 from robotkit.atomic import atomic_write_text
-from robotkit.devices.transports.mqtt import _SUBSCRIBES
+from robotkit.devices.transports.mqtt import SUBSCRIBES
 
 NAME = re.compile(r"[A-Za-z0-9_-]+")
 """A robot id or trainer name (the firmware's robot id characters): it goes into topics,
@@ -39,9 +39,9 @@ ROBOT_ID_LENGTH = 26
 ``mqtt_user``."""
 TRAINER_NAME_LENGTH = 32
 
-BOARD_PUBLISHES = _SUBSCRIBES["host"]
+BOARD_PUBLISHES = SUBSCRIBES["host"]
 """What a board publishes is what the host subscribes: obs, event, status."""
-TRAINER_PUBLISHES = _SUBSCRIBES["device"]
+TRAINER_PUBLISHES = SUBSCRIBES["device"]
 """What a trainer publishes is what the board subscribes: action, cmd."""
 
 FILES = ("mosquitto.conf", "passwords", "acl", "credentials.toml")

@@ -29,7 +29,9 @@ Role = Literal["host", "device"]
 PASSWORD_VARIABLE = "ROBOTKIT_MQTT_PASSWORD"
 """Password for a URL that names a user but no password (keeps it out of command lines)."""
 
-_SUBSCRIBES = {"host": ("obs", "event", "status"), "device": ("action", "cmd")}
+SUBSCRIBES = {"host": ("obs", "event", "status"), "device": ("action", "cmd")}
+"""The topics each end reads (so the other end publishes them): one source for the
+clients and the broker's ACL (``robotkit.devices.broker_config``)."""
 _LOST = b""  # queued when the connection drops, to wake a waiting receive()
 
 
@@ -211,7 +213,7 @@ class MqttTransport:
             client.disconnect()  # stop paho retrying with the same wrong credentials
             self._answered.set()
             return
-        for name in _SUBSCRIBES[self.role]:
+        for name in SUBSCRIBES[self.role]:
             client.subscribe(self.address.topic(name), qos=QOS_OF_TOPIC[name])
         if self.role == "device":
             client.publish(self.address.topic("status"), b"online", qos=1, retain=True)
