@@ -3,11 +3,15 @@ one-line errors. The console runs as a host program built from firmware/lib."""
 
 from __future__ import annotations
 
+import os
 import queue
 import shutil
 import subprocess
+import sys
 import threading
+import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from _firmware import build_host_program
@@ -145,6 +149,102 @@ def test_flash_without_platformio_is_one_line(monkeypatch: pytest.MonkeyPatch) -
         ],
     )
     assert result.exit_code != 0
-    assert "PlatformIO (pio) is not installed" in result.output
+    assert "PlatformIO (pio) is not installed: pip install 'robotkit[flash]'" in result.output
     assert "Traceback" not in result.output
     assert "correct horse" not in result.output
+
+
+FLASH = [
+    "flash",
+    "pendulum",
+    "--wifi-ssid",
+    "Lab",
+    "--broker",
+    "mqtt://kit:mqtt-secret@broker.local:1884",
+    "--robot-id",
+    "pendulum-01",
+]
+
+
+def test_no_terminal_for_the_password_is_one_line_naming_the_option() -> None:
+    """stdin is /dev/null (a script, CI, a pipe): no prompt that reads nothing and aborts."""
+    environment = {k: v for k, v in os.environ.items() if k != "ROBOTKIT_WIFI_PASSWORD"}
+    result = subprocess.run(
+        [sys.executable, "-m", "robotkit", *FLASH, "--port", "/dev/null", "--no-upload"],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=environment,
+    )
+    assert result.returncode == 1
+    assert result.stdout == ""
+    assert result.stderr.strip().splitlines() == [
+        "Error: no terminal to ask for the WiFi password: pass --wifi-password PASS or set "
+        "ROBOTKIT_WIFI_PASSWORD (--wifi-password '' for an open network)"
+    ]
+
+
+def test_no_upload_to_a_missing_port_fails_at_once() -> None:
+    started = time.monotonic()
+    result = CliRunner().invoke(
+        main, [*FLASH, "--wifi-password", "correct horse", "--port", "/dev/ttyNOPE", "--no-upload"]
+    )
+    assert time.monotonic() - started < 2.0  # it waited 15 s for the port before
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines() == [
+        "Error: no serial port /dev/ttyNOPE (is the board plugged in? "
+        "python -m serial.tools.list_ports lists the ports there are)"
+    ]
+
+
+def test_dry_run_prints_the_command_and_settings_and_runs_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A PlatformIO on PATH that would leave a mark if it ran; a real pty as the port."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    ran = tmp_path / "pio-ran"
+    pio = bin_dir / "pio"
+    pio.write_text(f"#!/bin/sh\ntouch {ran}\n")
+    pio.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    master, slave = os.openpty()
+    try:
+        port = os.ttyname(slave)
+        result = CliRunner().invoke(
+            main, [*FLASH, "--wifi-password", "correct horse", "--port", port, "--dry-run"]
+        )
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert result.exit_code == 0, result.output
+    from robotkit.paths import firmware_dir
+
+    project = firmware_dir()
+    assert f"would run: {pio} run -d {project} -e pendulum -t upload --upload-port {port}" in (
+        result.output
+    )
+    assert "PlatformIO environment: pendulum" in result.output
+    assert f"builds from {project / 'platformio.ini'}" in result.output
+    for line in ("set wifi_ssid Lab", "set broker broker.local:1884", "set mqtt_user kit",
+                 "set wifi_password (set)", "set mqtt_password (set)",
+                 "set robot_id pendulum-01", "save", "reboot"):  # fmt: skip
+        assert f"  {line}\n" in result.output
+    assert "correct horse" not in result.output
+    assert "mqtt-secret" not in result.output
+    assert not ran.exists()
+
+
+def test_dry_run_needs_no_password_and_names_what_is_missing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("ROBOTKIT_WIFI_PASSWORD", raising=False)
+    result = CliRunner().invoke(main, [*FLASH, "--port", "/dev/ttyNOPE", "--dry-run"])
+    assert result.exit_code == 0, result.output
+    assert "set wifi_password (asked for on the terminal)" in result.output
+    assert "but: PlatformIO (pio) is not installed: pip install 'robotkit[flash]'" in (
+        result.output
+    )
+    assert "but: no serial port /dev/ttyNOPE" in result.output

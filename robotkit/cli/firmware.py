@@ -10,8 +10,10 @@ file, and the board never echoes a password back.
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,20 +86,34 @@ class LineLink(Protocol):
     def read_line(self, timeout_s: float) -> str | None: ...
 
 
+def missing_port(port: str) -> str | None:
+    """One line when ``port`` names a device file that does not exist, else None (a port
+    that is not a path, such as Windows' ``COM3``, is left to pyserial)."""
+    if not port.startswith("/") or Path(port).exists():
+        return None
+    return (
+        f"no serial port {port} (is the board plugged in? "
+        "python -m serial.tools.list_ports lists the ports there are)"
+    )
+
+
 class SerialLineLink:
     """The console over a pyserial port."""
 
     def __init__(self, port: str, open_timeout_s: float = 15.0) -> None:
+        """``open_timeout_s``: how long to wait for the port to appear and open (after an
+        upload the S2's USB port re-enumerates); 0 tries once."""
         import serial  # pyserial; imported here so ``robotkit --help`` stays light
 
         deadline = time.monotonic() + open_timeout_s
-        while True:  # after an upload the S2's USB port re-enumerates: wait for it
+        while True:
             try:
                 self._serial = serial.Serial(port, 115200, timeout=0.1)
                 break
             except serial.SerialException as error:
-                if time.monotonic() > deadline:
-                    raise ProvisioningError(f"cannot open {port}: {error}") from None
+                if time.monotonic() >= deadline:
+                    reason = missing_port(port) or f"cannot open {port}: {error}"
+                    raise ProvisioningError(reason) from None
                 time.sleep(0.5)
         self._buffer = b""
 
@@ -147,26 +163,39 @@ def _answer_to(link: LineLink, line: str) -> str:
     return _answer(link, REPLY_TIMEOUT_S)
 
 
+NO_PLATFORMIO = (
+    "PlatformIO (pio) is not installed: pip install 'robotkit[flash]' (PlatformIO and "
+    "esptool), or pass --no-upload to only provision a board that is already flashed"
+)
+
+
+def find_pio() -> str | None:
+    """The PlatformIO command on PATH, if any."""
+    return shutil.which("pio") or shutil.which("platformio")
+
+
+def upload_command(pio: str, robot: str, port: str, project_dir: Path) -> list[str]:
+    """``pio run -d PROJECT -e ROBOT -t upload --upload-port PORT``."""
+    return [pio, "run", "-d", str(project_dir), "-e", robot, "-t", "upload", "--upload-port", port]
+
+
 def upload(robot: str, port: str, project_dir: Path) -> None:
     """``pio run -e ROBOT -t upload`` for the board on ``port``."""
-    pio = shutil.which("pio") or shutil.which("platformio")
+    pio = find_pio()
     if pio is None:
-        raise click.ClickException(
-            "PlatformIO (pio) is not installed: pip install platformio, "
-            "or pass --no-upload to only provision a board that is already flashed"
-        )
+        raise click.ClickException(NO_PLATFORMIO)
     if not (project_dir / "platformio.ini").exists():
         raise click.ClickException(f"no platformio.ini in {project_dir} (use --project-dir)")
-    command = [pio, "run", "-d", str(project_dir), "-e", robot, "-t", "upload"]
-    result = subprocess.run([*command, "--upload-port", port], check=False)
+    result = subprocess.run(upload_command(pio, robot, port, project_dir), check=False)
     if result.returncode != 0:
         raise click.ClickException(f"pio run failed with status {result.returncode}")
 
 
-def default_project_dir() -> Path:
+def default_project_dir(copy: bool = True) -> Path:
     """The firmware project to build: a source checkout's ``firmware/`` in place; the one a
     wheel ships, copied first into a writable cache folder per robotkit version (PlatformIO
-    writes its ``.pio`` build folder into the project, and site-packages may be read-only)."""
+    writes its ``.pio`` build folder into the project, and site-packages may be read-only).
+    ``copy=False`` only names that folder (``--dry-run``)."""
     from robotkit import __version__
     from robotkit.paths import firmware_dir, is_installed_copy
 
@@ -178,8 +207,59 @@ def default_project_dir() -> Path:
         return shipped
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     build_copy = cache / "robotkit" / f"firmware-{__version__}"
-    shutil.copytree(shipped, build_copy, dirs_exist_ok=True)  # keeps .pio between flashes
+    if copy:
+        shutil.copytree(shipped, build_copy, dirs_exist_ok=True)  # keeps .pio between flashes
     return build_copy
+
+
+NO_TERMINAL_FOR_PASSWORD = (
+    "no terminal to ask for the WiFi password: pass --wifi-password PASS or set "
+    "ROBOTKIT_WIFI_PASSWORD (--wifi-password '' for an open network)"
+)
+
+
+def print_dry_run(
+    robot: str,
+    port: str,
+    settings: Provisioning,
+    no_upload: bool,
+    project_dir: Path | None,
+    password_asked: bool = False,
+) -> None:
+    """Print what ``robotkit flash`` would do, running nothing and opening no port."""
+    click.echo("dry run: nothing is built, uploaded or written to the board")
+    if no_upload:
+        click.echo("upload: skipped (--no-upload)")
+    else:
+        directory = project_dir or default_project_dir(copy=False)
+        pio = find_pio()
+        click.echo(f"PlatformIO project: {directory}")
+        if project_dir is None:
+            from robotkit.paths import firmware_dir
+
+            shipped = firmware_dir()
+            if shipped != directory:
+                click.echo(f"  copied first from {shipped}")
+        click.echo(f"PlatformIO environment: {robot} (platformio.ini [env:{robot}])")
+        for name in ("platformio.ini", "src", "lib"):
+            click.echo(f"  builds from {directory / name}")
+        command = upload_command(pio or "pio", robot, port, directory)
+        click.echo(f"would run: {shlex.join(command)}")
+        if pio is None:
+            click.echo(f"  but: {NO_PLATFORMIO}")
+    click.echo(f"then provision over the console on {port}")
+    problem = missing_port(port)
+    if problem is not None:
+        click.echo(f"  but: {problem}")
+    for line, name in settings.lines():
+        shown = line
+        if name in ("wifi_password", "mqtt_password"):
+            secret = settings.wifi_password if name == "wifi_password" else settings.mqtt_password
+            shown = f"set {name} " + ("(set)" if secret else "(empty)")
+            if name == "wifi_password" and password_asked:
+                shown = f"set {name} (asked for on the terminal)"
+        click.echo(f"  {shown}")
+    click.echo("  reboot")
 
 
 @click.command()
@@ -190,7 +270,8 @@ def default_project_dir() -> Path:
     "--wifi-password",
     envvar="ROBOTKIT_WIFI_PASSWORD",
     default=None,
-    help="WiFi passphrase; asked for (hidden) when not given. Env: ROBOTKIT_WIFI_PASSWORD.",
+    help="WiFi passphrase; asked for (hidden) on a terminal when not given, an error "
+    "without one. Env: ROBOTKIT_WIFI_PASSWORD.",
 )
 @click.option("--broker", required=True, help="MQTT broker: host[:port] or mqtt://host[:port].")
 @click.option("--robot-id", required=True, help="The board's id (topics robotkit/<id>/...).")
@@ -209,6 +290,12 @@ def default_project_dir() -> Path:
     help="The PlatformIO project [the one robotkit ships: firmware/ of a checkout, or the "
     "wheel's copy, built in ~/.cache/robotkit].",
 )
+@click.option(
+    "--dry-run",
+    is_flag=True,
+    help="Print the PlatformIO command, project, environment and the settings to provision "
+    "(passwords hidden), and run nothing.",
+)
 def flash(
     robot: str,
     port: str,
@@ -220,13 +307,19 @@ def flash(
     mqtt_password: str,
     no_upload: bool,
     project_dir: Path | None,
+    dry_run: bool,
 ) -> None:
     """Flash ROBOT's firmware onto the board at --port and provision WiFi, broker and id."""
     try:
         host, broker_port, url_user, url_password = parse_broker(broker)
     except ValueError as error:
         raise click.ClickException(str(error)) from None
-    if wifi_password is None:
+    problem = missing_port(port)
+    if problem is not None and not dry_run:  # before a prompt, a build of minutes, 15 s of retries
+        raise click.ClickException(problem)
+    if wifi_password is None and not dry_run:
+        if not sys.stdin.isatty():
+            raise click.ClickException(NO_TERMINAL_FOR_PASSWORD)
         wifi_password = click.prompt(
             "WiFi password (empty for an open network)",
             default="",
@@ -242,11 +335,15 @@ def flash(
         mqtt_user=mqtt_user or url_user,
         mqtt_password=mqtt_password or url_password or os.environ.get("ROBOTKIT_MQTT_PASSWORD", ""),
     )
+    if dry_run:
+        print_dry_run(robot, port, settings, no_upload, project_dir, wifi_password is None)
+        return
     if not no_upload:
         upload(robot, port, project_dir or default_project_dir())
     link = None
     try:
-        link = SerialLineLink(port)
+        # after an upload the S2's USB port re-enumerates: wait for it; else try once
+        link = SerialLineLink(port, open_timeout_s=0.0 if no_upload else 15.0)
         provision(link, settings)
     except ProvisioningError as error:
         raise click.ClickException(str(error)) from None
