@@ -141,14 +141,16 @@ def test_td3_update_is_sb3s(fast_path: bool, tolerance: float) -> None:
             assert largest_difference(weight, ours.weight) <= tolerance
 
 
-def test_trainer_stores_the_transitions_sb3_stores(tmp_path: Path) -> None:
+@pytest.mark.parametrize("device", ["twin", "twin://hardware"])
+def test_trainer_stores_the_transitions_sb3_stores(tmp_path: Path, device: str) -> None:
     """Given the kit's actions, SB3's loop stores the kit's transitions: the same features,
     next features and rewards, time-limit ends bootstrapped (not terminal) in both, and the
-    next episode starting where the 2 s stop left the pendulum."""
+    next episode starting where the 2 s stop left the pendulum. On the hardware preset too
+    (its delays, deadband, gear play, supply sag and noise drawn alike): issue #31."""
     steps = 1_100  # two 500-step episodes and part of a third
     config = TrainConfig(
         algo="td3", steps=steps, warmup_steps=steps, hidden=HIDDEN, buffer_size=2_000,
-        eval_interval=10**6, checkpoint_interval=10**6,
+        eval_interval=10**6, checkpoint_interval=10**6, device=device,
     )  # fmt: skip
     trainer = Trainer(config, tmp_path / "run")
     trainer.run_training()
@@ -157,7 +159,7 @@ def test_trainer_stores_the_transitions_sb3_stores(tmp_path: Path) -> None:
     assert len(rows) == steps
     kit_actions = replay.actions[rows]
 
-    model = sb3_td3(scaled_pendulum(), buffer_size=2_000, learning_starts=10**6)
+    model = sb3_td3(scaled_pendulum(device), buffer_size=2_000, learning_starts=10**6)
     actions = iter(kit_actions)
 
     def sample_action(*_: Any, **__: Any) -> tuple[np.ndarray, np.ndarray]:
