@@ -28,17 +28,22 @@ class Mosquitto:
     """One broker process. ``users`` ({name: password}): password file, no anonymous login."""
 
     def __init__(
-        self, directory: Path, users: dict[str, str] | None = None, tls: bool = False
+        self,
+        directory: Path,
+        users: dict[str, str] | None = None,
+        tls: bool = False,
+        tcp_nodelay: bool = True,
     ) -> None:
         """``tls``: the listener speaks TLS with a fresh self-signed certificate for
-        127.0.0.1, whose path is :attr:`ca_file`."""
+        127.0.0.1, whose path is :attr:`ca_file`. ``tcp_nodelay=False``: mosquitto's own
+        default, Nagle's algorithm on (about 40 ms more per small round trip)."""
         if MOSQUITTO is None:
             raise RuntimeError("mosquitto is not installed (Debian package mosquitto)")
         self.directory = directory
         self.port = free_port()
         lines = [
             f"listener {self.port} 127.0.0.1",
-            "set_tcp_nodelay true",
+            *(["set_tcp_nodelay true"] if tcp_nodelay else []),
             "persistence false",
             f"log_dest file {directory / 'mosquitto.log'}",
         ]

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _loopback import Loopback
-from broker import Mosquitto
+from broker import MOSQUITTO, Mosquitto
 from click.testing import CliRunner
 
 from robotkit.cli import main
@@ -30,7 +30,7 @@ from robotkit.devices.server import DeviceServer, ServerThread, open_server
 from robotkit.mcu.core import SafetyFlag
 from robotkit.protocol import ControlMode, ErrorCode
 from robotkit.robots.pendulum import PENDULUM
-from robotkit.runtime.board import HEADER_FORMAT, HEADER_SIZE
+from robotkit.runtime.board import HEADER_FORMAT, HEADER_SIZE, BoardPolicy
 
 LOCKSTEP = "period=0&timeout=5&command_timeout=5"
 
@@ -239,6 +239,110 @@ def test_the_board_runs_its_policy_on_its_own_clock(mosquitto: Mosquitto) -> Non
             assert SafetyFlag.WATCHDOG not in reading.safety  # the policy feeds the watchdog
         finally:
             device.close()
+
+
+def mlp_blob(width: int, seed: int = 0) -> bytes:
+    """A float32 pendulum blob with no encoder and random layers 6 → width → width → 1
+    (about 4·width² bytes): every chunk of it different."""
+    rng = np.random.default_rng(seed)
+    obs, widths = 6, (width, width, 1)
+    floats = [rng.normal(size=obs), rng.uniform(0.5, 2.0, obs), np.ones(1), np.zeros(1)]
+    inputs = obs
+    for out in widths:
+        floats += [rng.normal(0, inputs**-0.5, out * inputs), rng.normal(0, 0.1, out)]
+        inputs = out
+    payload = np.concatenate(floats).astype("<f4").tobytes()
+    header = struct.pack(
+        HEADER_FORMAT, b"RKPL", 1, HEADER_SIZE, 1, 0, 0, 0, obs, 1, 0, 0, len(widths),
+        *widths, *[0] * (8 - len(widths)), b"test", bytes(16), len(payload), zlib.crc32(payload),
+    )  # fmt: skip
+    return header + struct.pack("<I", zlib.crc32(header)) + payload
+
+
+def same_policy(ours: BoardPolicy, theirs: BoardPolicy) -> bool:
+    arrays = ("obs_mean", "obs_std", "action_scale", "action_bias")
+    return all(np.array_equal(getattr(ours, n), getattr(theirs, n)) for n in arrays) and all(
+        np.array_equal(a, b) and np.array_equal(c, d)
+        for (a, c), (b, d) in zip(ours.linear, theirs.linear, strict=True)
+    )
+
+
+@pytest.fixture
+def default_mosquitto(tmp_path: Path) -> Iterator[Mosquitto]:
+    """mosquitto as a newcomer runs it: its own default, TCP_NODELAY off."""
+    if MOSQUITTO is None:
+        pytest.skip("mosquitto is not installed")
+    broker = Mosquitto(tmp_path, tcp_nodelay=False).start()
+    try:
+        yield broker
+    finally:
+        broker.stop()
+
+
+@pytest.mark.broker
+def test_a_large_upload_over_mqtt_completes_fast_and_intact(default_mosquitto: Mosquitto):
+    """A 62 KB blob (517 chunks) to a real-time served twin through a mosquitto with Nagle
+    on: one chunk per round trip took 46 ms a chunk (24 s; a 1.36 MB blob crawled for
+    minutes); chunks in flight take a second or two. The device checks the CRC-32 at
+    commit, and what it loaded is the blob, array for array."""
+    blob = mlp_blob(120)
+    assert len(blob) > 60_000
+    server, _ = open_server("pendulum", mqtt_url=default_mosquitto.url(), twin_url="twin://ideal")
+    with ServerThread(server):
+        device = make_device(PENDULUM, default_mosquitto.url())
+        assert isinstance(device, RemoteDevice)
+        try:
+            seen: list[int] = []
+            started = time.perf_counter()
+            device.upload_policy(blob, progress=lambda sent, total: seen.append(sent))
+            seconds = time.perf_counter() - started
+            assert seconds < 10.0, f"{len(blob)} bytes took {seconds:.1f} s"
+            assert seen == sorted(seen) and seen[-1] == len(blob)
+            loaded = server.policy.policy
+            assert loaded is not None
+            assert same_policy(loaded, BoardPolicy.from_bytes(blob))
+            device.set_mode(ControlMode.ONBOARD)  # and it runs
+            device.set_mode(ControlMode.HOST)
+        finally:
+            device.close()
+    print(f"{len(blob)} bytes in {seconds:.2f} s ({len(blob) / seconds / 1024:.0f} KiB/s)")
+
+
+@pytest.mark.broker
+def test_a_refusal_inside_the_window_leaves_nothing_behind(mosquitto: Mosquitto) -> None:
+    """Another host restarts the upload midway (POLICY_BEGIN): each chunk then in flight is
+    refused (ERROR, then ACK). The upload raises the first refusal and takes every answer
+    in flight, so the next command is not handed a stale ERROR; a new upload succeeds."""
+    from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
+    from robotkit.protocol import Codec, PolicyBegin, RobotKind
+
+    blob = mlp_blob(64)
+    server, _ = open_server(
+        "pendulum", mqtt_url=mosquitto.url(), lockstep=True, twin_url="twin://ideal"
+    )
+    intruder = MqttTransport(MqttAddress.parse(mosquitto.url()), "host")
+    begin = Codec(RobotKind.PENDULUM).encode(PolicyBegin(len(GOOD), zlib.crc32(GOOD)), seq=9999)
+    with ServerThread(server):
+        device = make_device(PENDULUM, mosquitto.url(query=LOCKSTEP))
+        assert isinstance(device, RemoteDevice)
+
+        def interject(sent: int, total: int) -> None:
+            if 6000 <= sent < 6000 + 120:
+                intruder.send(begin)
+
+        try:
+            with pytest.raises(PolicyRefusedError) as refused:
+                device.upload_policy(blob, progress=interject)
+            assert refused.value.code is ErrorCode.POLICY_SEQUENCE
+            assert "chunk past the announced size" in str(refused.value)
+            device.ping()
+            check_under_host_control(device)
+            device.upload_policy(blob)
+            assert server.policy.policy is not None
+            assert same_policy(server.policy.policy, BoardPolicy.from_bytes(blob))
+        finally:
+            device.close()
+            intruder.close()
 
 
 # -- host ONNX against the board runner, episode for episode ------------------------------------

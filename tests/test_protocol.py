@@ -106,6 +106,25 @@ def test_crc16_check_value() -> None:
     assert int(table()["crc"]["check"], 16) == 0x29B1
 
 
+def _crc16_bitwise(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE from its definition, one bit at a time."""
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def test_crc16_is_the_definition_on_any_bytes_and_start() -> None:
+    rng = np.random.default_rng(0)
+    for size in (0, 1, 2, 7, 64, 157, 300):
+        data = rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+        start = int(rng.integers(0, 1 << 16))
+        assert crc16(data) == _crc16_bitwise(data)
+        assert crc16(data, start) == _crc16_bitwise(data, start)
+        assert crc16(memoryview(data)) == crc16(bytearray(data)) == _crc16_bitwise(data)
+
+
 @pytest.mark.parametrize("size", [0, 1, 2, 253, 254, 255, 300, 600])
 def test_cobs_round_trip(size: int) -> None:
     rng = np.random.default_rng(size)

@@ -320,7 +320,7 @@ UPLOAD_PROGRESS_INTERVAL_S = 2.0
 
 def _upload_progress(started: float) -> Any:
     """``progress(sent, total)`` for ``upload_policy``: a line every few seconds, so a slow
-    link (MQTT acknowledges each chunk) shows it is moving and how fast."""
+    link shows it is moving and how fast."""
     last = [started]
 
     def show(sent: int, total: int) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 import zlib
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NoReturn
@@ -288,19 +289,81 @@ class RemoteDevice:
             raise DeviceError(f"device refused the calibration record ({ack.status.name})")
 
     def upload_policy(
-        self, blob: bytes, progress: Callable[[int, int], None] | None = None
+        self,
+        blob: bytes,
+        progress: Callable[[int, int], None] | None = None,
+        window: int | None = None,
     ) -> None:
-        """Send a board policy blob (POLICY_BEGIN, POLICY_CHUNKs, POLICY_COMMIT), each command
-        acknowledged before the next; :class:`PolicyRefusedError` if the device refuses it
-        (it then holds no policy and stays in host mode). ``progress(sent, total)`` is called
-        after each chunk."""
+        """Send a board policy blob (POLICY_BEGIN, POLICY_CHUNKs, POLICY_COMMIT);
+        :class:`PolicyRefusedError` if the device refuses it (it then holds no policy and
+        stays in host mode). ``progress(acknowledged, total)`` is called as chunks are
+        acknowledged.
+
+        Up to ``window`` chunks travel before their ACKs come back (the device takes them in
+        order and answers each in order); the transport's ``send_window`` by default (MQTT:
+        :data:`~robotkit.devices.transports.mqtt.SEND_WINDOW`; serial: 1, each chunk
+        acknowledged before the next). One round trip per chunk was what made an upload
+        over MQTT crawl: about 3 ms a chunk on loopback, 46 ms through a broker without
+        TCP_NODELAY, and a blob is thousands of chunks."""
         blob = bytes(blob)
+        window = max(1, int(window or getattr(self.transport, "send_window", 1)))
         self._policy_command(PolicyBegin(len(blob), zlib.crc32(blob)))
+        in_flight: deque[tuple[int, int]] = deque()  # (command seq, blob bytes up to its end)
+        refused: PolicyRefusedError | None = None
         for offset in range(0, len(blob), POLICY_CHUNK_MAX):
-            self._policy_command(PolicyChunk(offset, blob[offset : offset + POLICY_CHUNK_MAX]))
-            if progress is not None:
-                progress(min(len(blob), offset + POLICY_CHUNK_MAX), len(blob))
+            while len(in_flight) >= window and refused is None:
+                refused = self._policy_ack(in_flight, len(blob), progress)
+            if refused is not None:
+                break  # send no more: the device refuses all that follows a refusal
+            body = PolicyChunk(offset, blob[offset : offset + POLICY_CHUNK_MAX])
+            seq = self._next_command_seq()
+            self.transport.send(self.codec.encode(body, seq=seq, device_time_us=_now_us()))
+            in_flight.append((seq, offset + len(body.data)))
+        while in_flight:  # the rest, a refusal's too, so none is left for a later command
+            refusal = self._policy_ack(in_flight, len(blob), progress)
+            refused = refused or refusal
+        if refused is not None:
+            raise refused
         self._policy_command(Empty(MessageId.POLICY_COMMIT))
+
+    def _policy_ack(
+        self,
+        in_flight: deque[tuple[int, int]],
+        total: int,
+        progress: Callable[[int, int], None] | None,
+    ) -> PolicyRefusedError | None:
+        """Wait for the ACK of the oldest chunk in flight (and take any later ones' that
+        came with it); the refusal the device sent, if it sent one."""
+        deadline = time.perf_counter() + self.options.command_timeout_s
+        oldest = in_flight[0][0]
+        refused: PolicyRefusedError | None = None
+        while True:
+            try:
+                packet = self._receive(deadline, "the ACK of POLICY_CHUNK")
+            except PolicyRefusedError as error:  # its ACK follows
+                refused = refused or error
+                continue
+            if packet is None:
+                self._fail(
+                    f"{self.transport.description}: no answer to POLICY_CHUNK within "
+                    f"{self.options.command_timeout_s:g} s ({len(in_flight)} chunks "
+                    "unacknowledged); is the device powered and connected?"
+                )
+            body = packet.body
+            if not (isinstance(body, Ack) and body.acked_message_id == MessageId.POLICY_CHUNK):
+                continue
+            if not any(seq == body.acked_seq for seq, _ in in_flight):
+                continue  # a stale ACK
+            while in_flight and seq_reached(body.acked_seq, in_flight[0][0]):
+                _, acknowledged = in_flight.popleft()
+            if progress is not None and refused is None and body.status is AckStatus.OK:
+                progress(acknowledged, total)
+            if body.status is not AckStatus.OK and refused is None:
+                refused = PolicyRefusedError(
+                    f"device refused POLICY_CHUNK ({body.status.name})", ErrorCode.POLICY_SEQUENCE
+                )
+            if seq_reached(body.acked_seq, oldest):
+                return refused
 
     def set_mode(self, mode: ControlMode) -> None:
         """Host control, or the loaded on-board policy (refused without one). SAFE_STOP, and

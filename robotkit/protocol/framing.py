@@ -2,29 +2,18 @@
 
 from __future__ import annotations
 
-
-def _crc_table() -> tuple[int, ...]:
-    entries = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else crc << 1
-        entries.append(crc & 0xFFFF)
-    return tuple(entries)
-
-
-_CRC_TABLE = _crc_table()
+import binascii
 
 
 def crc16(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor).
 
-    ``crc16(b"123456789") == 0x29B1``.
+    ``crc16(b"123456789") == 0x29B1``. ``binascii.crc_hqx`` is this CRC in C (about 50
+    times faster than a table loop in Python: every packet is checked twice, and a policy
+    upload is thousands of packets); tests/test_protocol.py checks it against the bitwise
+    definition.
     """
-    table = _CRC_TABLE
-    for byte in bytes(data):
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    return binascii.crc_hqx(data, crc)
 
 
 class CobsError(ValueError):

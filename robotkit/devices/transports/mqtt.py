@@ -33,6 +33,14 @@ SUBSCRIBES = {"host": ("obs", "event", "status"), "device": ("action", "cmd")}
 """The topics each end reads (so the other end publishes them): one source for the
 clients and the broker's ACL (``robotkit.devices.broker_config``)."""
 _LOST = b""  # queued when the connection drops, to wake a waiting receive()
+SEND_WINDOW = 32
+"""Policy chunks a host sends before their ACKs come back (``RemoteDevice.upload_policy``).
+Each is a QoS 1 ``cmd`` publish, and MQTT delivers one client's QoS 1 messages to a topic in
+order, so the device takes them as it would one by one. Past 20 in flight (paho's and
+mosquitto's default) paho holds the rest and mosquitto queues them (up to 1000 a client by
+default), so none is dropped; a board's TCP window paces the rest. On a loaded two-core host
+32 took an upload from about 40 KiB/s (one chunk at a time) to about 80, and through a broker
+without TCP_NODELAY (mosquitto's default) from under 3 KiB/s to as much."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +132,9 @@ def _probe_tls(address: MqttAddress, context: ssl.SSLContext, timeout_s: float) 
 
 class MqttTransport:
     """One MQTT client: the host's end (subscribes obs, event) or a device's (action, cmd)."""
+
+    send_window = SEND_WINDOW
+    """Commands a host may have in flight unacknowledged (a policy upload's chunks)."""
 
     def __init__(
         self,
