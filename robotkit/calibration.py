@@ -3,7 +3,8 @@
 The record's layout and fields are in ``robotkit/protocol/messages.json``
 (``calibration_record``): record version, robot kind, value count, then one float32 per
 field in the robot's order, then a CRC-16 of all of it. A host keeps the same record as a
-small JSON file (``save``/``load``) with the checksum beside the values.
+small JSON file (``save``/``load``) with the checksum beside the values, by default in a
+per-user data folder (:func:`calibration_dir`), not the working directory.
 
 Records are versioned (``record_version_history``): each field has the version that added
 it (``since``), new fields go at the end, and a record of an older version, down to
@@ -35,6 +36,32 @@ _HEAD = struct.Struct("<BBBB")
 
 class CalibrationError(ValueError):
     """A calibration record that is damaged or belongs to another robot."""
+
+
+def calibration_dir() -> Path:
+    """Where ``robotkit calibrate`` keeps its files unless given a path: the user's data
+    folder (platformdirs: ``$XDG_DATA_HOME/robotkit/calibration``, by default
+    ``~/.local/share/robotkit/calibration`` on Linux; ``~/Library/Application Support/...``
+    on macOS; ``%LOCALAPPDATA%\\robotkit\\...`` on Windows)."""
+    import platformdirs
+
+    return Path(platformdirs.user_data_dir("robotkit", appauthor=False)) / "calibration"
+
+
+def default_calibration_file(robot: str) -> Path:
+    """The file ``robotkit calibrate ROBOT`` writes and ``--show`` reads by default."""
+    return calibration_dir() / f"calibration-{robot}.json"
+
+
+def find_calibration_file(path: str | Path) -> Path:
+    """``path`` as given when it exists (or names a folder), else the file of that name in
+    :func:`calibration_dir` when there is one there (``--restore calibration-pendulum.json``
+    finds what ``calibrate`` saved); else ``path`` as given, so the error names it."""
+    given = Path(path)
+    if given.exists() or given.parent != Path():
+        return given
+    kept = calibration_dir() / given
+    return kept if kept.exists() else given
 
 
 def calibration_fields(robot: str, version: int = RECORD_VERSION) -> tuple[tuple[str, float], ...]:

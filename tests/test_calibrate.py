@@ -404,3 +404,43 @@ def test_twin_url_errors_are_one_line() -> None:
     finally:
         plain.close()
         seeded.close()
+
+
+@pytest.mark.broker
+def test_the_file_goes_to_the_data_folder_not_the_working_directory(
+    served_pendulum: tuple[str, CalibrationRecord],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Without --save the file lands in the user's data folder, its path printed; --show
+    reads it there and --restore finds it by its bare name. A checkout stays clean."""
+    from robotkit.calibration import calibration_dir
+
+    url, old = served_pendulum
+    work = tmp_path / "checkout"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
+    expected = calibration_dir() / "calibration-pendulum.json"
+    if sys.platform.startswith("linux"):
+        assert expected == tmp_path / "data" / "robotkit" / "calibration" / expected.name
+    output = _calibrate("pendulum", "--device", url, "--auto")
+    assert f"saved {expected}\n" in output
+    assert list(work.iterdir()) == []
+    saved = CalibrationRecord.load(expected)
+    assert _record_on("pendulum", url) == saved != old
+    shown = _calibrate("pendulum", "--device", url, "--show")
+    assert f"in {expected}: " in shown
+    old.save(tmp_path / "data" / "robotkit" / "calibration" / "before.json")
+    _calibrate("pendulum", "--device", url, "--restore", "before.json")
+    assert _record_on("pendulum", url) == old
+    CalibrationRecord.default("pendulum").save(work / "before.json")  # a path given wins
+    _calibrate("pendulum", "--device", url, "--restore", "before.json")
+    assert _record_on("pendulum", url) == CalibrationRecord.default("pendulum")
+    explicit = _calibrate("pendulum", "--device", url, "--auto", "--save", "mine.json")
+    assert "saved mine.json\n" in explicit and (work / "mine.json").exists()
+    expected.unlink()
+    (work / "calibration-pendulum.json").write_text(explicit)  # where calibrate wrote before
+    shown = _calibrate("pendulum", "--device", url, "--show")
+    assert f"in {expected}: no such file" in shown
+    assert "calibration-pendulum.json in the working directory is an older calibrate's" in shown

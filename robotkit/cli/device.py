@@ -134,7 +134,8 @@ def _twin_url(preset: str) -> str:
     "--restore",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Write this saved calibration file back to the device.",
+    help="Write this saved calibration file back to the device (a bare name not in the "
+    "working directory is looked for in the calibration folder).",
 )
 @click.option(
     "--save",
@@ -142,7 +143,8 @@ def _twin_url(preset: str) -> str:
     "save",
     type=click.Path(dir_okay=False),
     default=None,
-    help="The host's calibration file  [default: calibration-ROBOT.json].",
+    help="The host's calibration file  [default: calibration-ROBOT.json in the user's data "
+    "folder, e.g. ~/.local/share/robotkit/calibration/; the path is printed].",
 )
 @click.option(
     "--samples",
@@ -167,11 +169,16 @@ def calibrate(
     level offsets, each servo's direction and range (checked). docs/bring-up.md has the
     details and tolerances.
     """
-    from robotkit.calibration import CalibrationError, CalibrationRecord
+    from robotkit.calibration import (
+        CalibrationError,
+        CalibrationRecord,
+        default_calibration_file,
+        find_calibration_file,
+    )
 
-    host_file = save or f"calibration-{robot}.json"
+    host_file = str(save) if save else str(default_calibration_file(robot))
     try:
-        saved = CalibrationRecord.load(restore) if restore else None
+        saved = CalibrationRecord.load(find_calibration_file(restore)) if restore else None
         if saved is not None and saved.robot != robot:
             raise CalibrationError(f"{restore} is a {saved.robot} calibration, not a {robot}'s")
     except CalibrationError as error:
@@ -215,7 +222,7 @@ def _calibrate_on(
     from pathlib import Path
 
     from robotkit.bringup import calibrate as procedures
-    from robotkit.calibration import CalibrationError, CalibrationRecord
+    from robotkit.calibration import CalibrationError, CalibrationRecord, default_calibration_file
 
     record = procedures.read_record(device, robot)
     click.echo(f"on the device: {_format(record)}")
@@ -227,6 +234,13 @@ def _calibrate_on(
                 click.echo(f"in {host_file}: unreadable ({error})")
         else:
             click.echo(f"in {host_file}: no such file")
+            old_place = Path(f"calibration-{robot}.json")
+            if Path(host_file) == default_calibration_file(robot) and old_place.exists():
+                # where calibrate wrote it before it had a data folder
+                click.echo(
+                    f"{old_place} in the working directory is an older calibrate's file: "
+                    f"--show --file {old_place} reads it"
+                )
         return
     if saved is not None:
         stored = procedures.restore(device, saved)
