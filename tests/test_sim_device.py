@@ -8,11 +8,12 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 from _loopback import Loopback
-from broker import Mosquitto
+from broker import MOSQUITTO, Mosquitto, free_port
 from click.testing import CliRunner
 
 from robotkit.cli import main
@@ -87,6 +88,47 @@ def test_sim_device_over_a_pty_cli() -> None:
     finally:
         err = _stop(process)
     assert "1 actions" in err
+
+
+def test_duration_bounds_the_wait_for_a_broker_that_never_answers() -> None:
+    """Nothing listens on the port: it used to retry for ever, --duration or not."""
+    started = time.monotonic()
+    process = _start("pendulum", "--mqtt", f"mqtt://127.0.0.1:{free_port()}/p-01",
+                     "--duration", "0.5")  # fmt: skip
+    try:
+        _, err = process.communicate(timeout=30)
+    finally:
+        _stop(process)
+    assert time.monotonic() - started < 15
+    assert process.returncode == 1
+    lines = err.strip().splitlines()
+    assert lines[0].endswith("(retrying for up to 0.5 s)"), err
+    assert lines[-1].startswith("Error: the MQTT broker at mqtt://127.0.0.1:"), err
+    assert lines[-1].endswith("did not answer within 0.5 s (--duration)"), err
+    assert len(lines) == 2 and "Traceback" not in err
+
+
+@pytest.mark.slow
+@pytest.mark.broker
+def test_duration_counts_the_wait_for_a_broker_that_comes_late(tmp_path: Path) -> None:
+    """The broker starts a second after the twin: it connects, serves, and stops when the
+    whole --duration is up, not that long after connecting."""
+    if MOSQUITTO is None:
+        pytest.skip("mosquitto is not installed")
+    broker = Mosquitto(tmp_path)
+    started = time.monotonic()
+    process = _start("pendulum", "--mqtt", broker.url(), "--lockstep", "--duration", "6")
+    try:
+        time.sleep(1.0)
+        broker.start()
+        _, err = process.communicate(timeout=30)
+        elapsed = time.monotonic() - started
+    finally:
+        _stop(process)
+        broker.stop()
+    assert process.returncode == 0, err
+    assert "serving the pendulum twin" in err and "stopped:" in err
+    assert 6 <= elapsed < 6 + 4, elapsed
 
 
 def test_sim_device_needs_one_transport() -> None:

@@ -24,7 +24,7 @@ def open_calibrating_server(
     """A :class:`DeviceServer` for ``robot``'s twin named by ``twin_url`` (any twin
     URL ``make_device`` takes, query included) and where it listens. ``server_options`` are
     :func:`~robotkit.devices.server.open_server`'s (``mqtt_url``, ``serial_path``,
-    ``lockstep``, ``stream_period_s``, ``encoder_mount_offset_counts``)."""
+    ``lockstep``, ``stream_period_s``, ``encoder_mount_offset_counts``, ``broker_wait_s``)."""
     twin = make_device(get_robot(robot), twin_url)  # a bad URL fails before a port opens
     try:
         stock, where = open_server(robot, twin_url="twin://ideal", **server_options)

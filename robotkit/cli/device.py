@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from types import FrameType
 from typing import Any
 
@@ -57,7 +58,13 @@ from robotkit.robots import robot_names
     default=0.0,
     help="Pendulum: simulate an encoder mounted this many counts off (for calibrate).",
 )
-@click.option("--duration", type=click.FloatRange(min=0), default=None, help="Stop after seconds.")
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Stop after this many seconds, counted from the start (waiting for a broker "
+    "included: one that never answers is an error after them).",
+)
 def sim_device(
     robot: str,
     mqtt_url: str | None,
@@ -75,8 +82,10 @@ def sim_device(
 
     if (mqtt_url is None) == (serial_path is None):
         raise click.ClickException("give one of --mqtt URL or --serial [PATH]")
+    started = time.monotonic()
     if mqtt_url is not None:
-        click.echo(f"connecting to the broker of {mqtt_url} (retrying until it answers)", err=True)
+        until = "until it answers" if duration is None else f"for up to {duration:g} s"
+        click.echo(f"connecting to the broker of {mqtt_url} (retrying {until})", err=True)
     try:
         server, where = open_calibrating_server(
             robot,
@@ -86,9 +95,13 @@ def sim_device(
             lockstep=lockstep,
             stream_period_s=stream_period,
             encoder_mount_offset_counts=encoder_offset,
+            broker_wait_s=duration,
         )
     except (ValueError, OSError, DeviceError) as error:
-        raise click.ClickException(str(error)) from None
+        message = str(error)
+        if duration is not None and "did not answer within" in message:
+            message += " (--duration)"
+        raise click.ClickException(message) from None
 
     stopping: list[int] = []
 
@@ -104,8 +117,9 @@ def sim_device(
     if serial_path is not None:
         click.echo(f"serial port: {where}")
     click.echo(f"serving the {robot} twin ({mode}) on {where}; Ctrl-C stops", err=True)
+    left = None if duration is None else max(0.0, duration - (time.monotonic() - started))
     try:
-        stats = server.serve(duration)
+        stats = server.serve(left)
     finally:
         server.close()
     click.echo(f"stopped: {stats.summary()}", err=True)

@@ -519,11 +519,13 @@ def open_server(
     stream_period_s: float = DEFAULT_STREAM_PERIOD_S,
     twin_url: str = "twin",
     encoder_mount_offset_counts: float = 0.0,
+    broker_wait_s: float | None = None,
 ) -> tuple[DeviceServer, str]:
     """A server for ``robot``'s twin on MQTT or serial, and where it listens.
 
     ``serial_path`` ``"pty"`` opens a pseudo-terminal (the returned string is its path); any
-    other path is opened with pyserial as the device's end of a line.
+    other path is opened with pyserial as the device's end of a line. On MQTT it waits for
+    the broker as a board does, at most ``broker_wait_s`` seconds (None: until it answers).
     """
     from robotkit.devices.twin import make_twin
     from robotkit.robots import get_robot
@@ -536,7 +538,9 @@ def open_server(
         from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 
         address = MqttAddress.parse(mqtt_url)
-        transport = MqttTransport(address, role="device", wait_for_broker=True)
+        transport = MqttTransport(
+            address, role="device", wait_for_broker=True, wait_limit_s=broker_wait_s
+        )
         where = str(address)
     else:
         from robotkit.devices.transports.serial import PtyEndpoint, SerialTransport

@@ -143,9 +143,11 @@ class MqttTransport:
         connect_timeout_s: float = 5.0,
         keepalive_s: int = 5,
         wait_for_broker: bool = False,
+        wait_limit_s: float | None = None,
     ) -> None:
         """Connect now. ``wait_for_broker``: keep retrying (with backoff) until the broker
-        answers instead of failing at once (what a board does at boot)."""
+        answers instead of failing at once (what a board does at boot); ``wait_limit_s``:
+        but give up (:class:`DeviceUnreachable`) after this many seconds."""
         import paho.mqtt.client as mqtt
 
         self.address = address
@@ -193,7 +195,8 @@ class MqttTransport:
         except OSError as error:
             raise DeviceUnreachable(f"cannot reach the MQTT broker at {address}: {error}") from None
         client.loop_start()
-        deadline = None if wait_for_broker else time.monotonic() + connect_timeout_s
+        limit = wait_limit_s if wait_for_broker else connect_timeout_s
+        deadline = None if limit is None else time.monotonic() + limit
         while not self._connected.is_set():
             if self._refusal is not None:
                 self.close()
@@ -201,7 +204,7 @@ class MqttTransport:
             if deadline is not None and time.monotonic() > deadline:
                 self.close()
                 raise DeviceUnreachable(
-                    f"the MQTT broker at {address} did not answer within {connect_timeout_s:g} s"
+                    f"the MQTT broker at {address} did not answer within {limit:g} s"
                 )
             self._answered.wait(0.05)
             self._answered.clear()
