@@ -311,6 +311,11 @@ BAD_FILES = [
     ("out of range", "[realism]\naction_latency_s = -0.01\n", "must not be negative"),
     ("bad base", 'base = "office"\n', "base must be one of"),
     ("other robot", 'robot = "quadruped"\n', "describes the quadruped's twin"),
+    ("empty", "", "is empty: a realism file names a base preset"),
+    ("comments only", "# my robot, to be filled in\n\n", "is empty"),
+    ("empty tables", "[realism]\n[randomize]\n", "sets nothing for the twin"),
+    ("robot only", 'robot = "pendulum"\n', "sets nothing for the twin"),
+    ("truncated", "[realism]\naction_latency_s = ", "cannot read it as TOML"),
 ]
 
 
@@ -332,6 +337,24 @@ def test_sim_device_names_a_bad_realism_file(tmp_path: Path) -> None:
         main, ["sim-device", "pendulum", "--serial", "--twin-url", f"twin://{path}"]
     )
     assert result.exit_code == 1 and f"no realism file {path}" in result.output, result.output
+
+
+def test_an_empty_realism_file_is_one_line_where_it_is_used(tmp_path: Path) -> None:
+    """It loaded silently as the default twin: a rollout ran, a training would have."""
+    path = tmp_path / "my-robot.toml"
+    path.write_text("")
+    for command in (
+        ["rollout", "pendulum", "--policy", "random", "--episodes", "1",
+         "--device", f"twin://{path}"],
+        ["sim-device", "pendulum", "--serial", "--twin-url", f"twin://{path}"],
+    ):  # fmt: skip
+        result = CliRunner().invoke(main, command)
+        assert result.exit_code == 1, result.output
+        assert result.output.strip().splitlines() == [
+            f"Error: {path} is empty: a realism file names a base preset, [realism] fields or "
+            "[randomize] ranges (robotkit identify writes one; sim_models/*/README.md lists "
+            "the fields)"
+        ], result.output
 
 
 def test_servo_figures_by_url_scale_the_model() -> None:

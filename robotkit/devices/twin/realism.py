@@ -316,8 +316,9 @@ that realism, on top of the base's own if it is ``randomized``:
 
 def load_realism_file(path: str | PathLike[str], robot: str | None = None) -> TwinRealism:
     """The realism a TOML file describes (see :data:`FILE_KEYS`). ValueError, naming the
-    file, for a missing or unreadable file, unknown keys or fields, a value of the wrong
-    type or out of range, or a file of another robot than ``robot``."""
+    file, for a missing or unreadable file, an empty one or one that sets nothing (no base,
+    no ``[realism]`` field, no ``[randomize]`` range), unknown keys or fields, a value of the
+    wrong type or out of range, or a file of another robot than ``robot``."""
     file = Path(path)
     data = _read_toml(file)
     unknown = sorted(set(data) - set(FILE_KEYS))
@@ -333,6 +334,14 @@ def load_realism_file(path: str | PathLike[str], robot: str | None = None) -> Tw
     table = data.get("realism", {})
     if not isinstance(table, dict):
         raise ValueError(f"{file}: realism must be a table ([realism])")
+    if not data or ("base" not in data and not table and not data.get("randomize")):
+        # a file that loads as the default twin is a mistake (an empty save, the wrong file)
+        what = "is empty" if not data else "sets nothing for the twin"
+        raise ValueError(
+            f"{file} {what}: a realism file names a base preset, [realism] fields or "
+            "[randomize] ranges (robotkit identify writes one; sim_models/*/README.md lists "
+            "the fields)"
+        )
     changes = _file_fields(file, table)
     try:
         realism = realism_for(str(owner or ""), base).with_changes(**changes)
