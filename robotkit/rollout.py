@@ -12,6 +12,7 @@ import numpy as np
 
 from robotkit.envs import make_env
 from robotkit.robots.pendulum import pendulum_angle
+from robotkit.targets import is_twin
 from robotkit.video import write_video
 
 PolicyFn = Callable[[np.ndarray, bool], Any]
@@ -131,7 +132,7 @@ class RolloutPolicy:
 
 def is_twin_url(url: str) -> bool:
     """``twin``, ``twin://PRESET`` or ``twin://FILE.toml`` (with or without a query)."""
-    return url.split("?", 1)[0].split("://", 1)[0] == "twin"
+    return is_twin(url)
 
 
 def planning_twin(url: str) -> Any:

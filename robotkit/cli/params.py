@@ -7,6 +7,7 @@ from typing import Any
 import click
 
 from robotkit.robots import get_robot, robot_names
+from robotkit.targets import parse_task
 
 
 class RobotName(click.ParamType):
@@ -22,7 +23,7 @@ class RobotName(click.ParamType):
         text = str(value)
         if text in robot_names():
             return text
-        if text.startswith("gym:"):
+        if parse_task(text).is_gym:
             try:
                 get_robot(text)
             except ValueError as error:

@@ -125,7 +125,7 @@ def _session_callbacks(
         except ImportError as error:
             raise click.ClickException(str(error)) from error
     if eval_video:
-        if not config.device.startswith("twin"):
+        if not config.on_twin:
             raise ValueError(f"--eval-video renders the twin; {config.device} is a robot")
         callbacks.append(EvalVideo(run_dir / "videos"))
     return callbacks
@@ -741,7 +741,7 @@ def evaluate_run(
             config = dataclasses.replace(config, device=device)
         frames: list[Any] | None = None
         if video is not None:
-            if not config.device.startswith("twin"):
+            if not config.on_twin:
                 raise ValueError(f"--video renders the twin; {config.device} is a robot")
             check_video_target(video)  # before the episodes, not after them
             frames = []

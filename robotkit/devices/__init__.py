@@ -6,7 +6,7 @@ import importlib
 from dataclasses import fields
 from os import PathLike
 from typing import Any
-from urllib.parse import parse_qsl, urlparse
+from urllib.parse import parse_qsl
 
 from robotkit.devices.base import (
     Action,
@@ -17,6 +17,7 @@ from robotkit.devices.base import (
     Reading,
 )
 from robotkit.robots.base import RobotSpec
+from robotkit.targets import TwinURL, parse_device
 
 # URL scheme -> "module:factory"; factories take (spec, url, discrete, **options).
 _FACTORIES = {
@@ -41,55 +42,52 @@ def make_device(
     ``twin://my-robot.toml`` (a path: ``twin:///abs/my-robot.toml``) loads a realism file
     (``robotkit identify`` writes one), and so does ``realism="my-robot.toml"``; a query
     then changes fields on top of the file's."""
-    if url.split("?", 1)[0].split("://", 1)[0] == "twin":
-        url, options = _twin_options(spec, url, options)
-    scheme = urlparse(url).scheme or url
-    if scheme not in _FACTORIES:
-        raise ValueError(
-            f"unknown device {url!r}: use 'twin', 'mqtt://host:port/robot-id' or "
-            "'serial:///dev/ttyACM0'"
-        )
+    parsed = parse_device(url)
+    scheme = "twin"
+    if isinstance(parsed, TwinURL):
+        url, options = _twin_options(spec, parsed, options)
+    else:
+        scheme = parsed.scheme
     module_name, factory_name = _FACTORIES[scheme].split(":")
     factory = getattr(importlib.import_module(module_name), factory_name)
     device: Device = factory(spec, url, discrete, **options)
     return device
 
 
-def _twin_options(spec: RobotSpec, url: str, options: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+def _twin_options(
+    spec: RobotSpec, twin: TwinURL, options: dict[str, Any]
+) -> tuple[str, dict[str, Any]]:
     """The twin URL without its query or realism file, and ``options`` with the realism
     they name (``realism`` as a path is loaded too)."""
-    from robotkit.devices.twin.realism import REALISM_FILE_SUFFIX, load_realism_file
+    from robotkit.devices.twin.realism import load_realism_file
 
     given = options.get("realism")
     if isinstance(given, str | PathLike):
         options = {**options, "realism": load_realism_file(given, spec.name)}
-    base = url.split("?", 1)[0]
-    name = "" if base == "twin" else base.removeprefix("twin://")
-    if name.endswith(REALISM_FILE_SUFFIX):
+    if twin.realism_file is not None:
         if given is not None:
             raise ValueError(
-                f"give the twin's realism once: {url!r} names a file, and so does realism="
+                f"give the twin's realism once: {twin.url!r} names a file, and so does realism="
             )
-        options = {**options, "realism": load_realism_file(name, spec.name)}
+        options = {**options, "realism": load_realism_file(twin.realism_file, spec.name)}
         base = "twin"
-    if "?" in url:
-        return _twin_query(spec, base, url, options)
+    else:
+        base = twin.base
+    if "?" in twin.url:
+        return base, _twin_query(spec, twin, options)
     return base, options
 
 
-def _twin_query(
-    spec: RobotSpec, base: str, url: str, options: dict[str, Any]
-) -> tuple[str, dict[str, Any]]:
-    """``base`` and ``options`` with the realism of ``url``'s query on top."""
+def _twin_query(spec: RobotSpec, twin: TwinURL, options: dict[str, Any]) -> dict[str, Any]:
+    """``options`` with the realism of ``twin``'s query on top."""
     from robotkit.devices.twin.realism import TwinRealism, realism_for
 
-    query = url.split("?", 1)[1]
-    name = "" if base == "twin" else base.removeprefix("twin://")
-    realism: TwinRealism = options.get("realism") or realism_for(spec.name, name)
+    url = twin.url
+    realism: TwinRealism = options.get("realism") or realism_for(spec.name, twin.name)
     known = {f.name: f for f in fields(TwinRealism)}
     changes: dict[str, Any] = {}
     seed: int | None = None
-    for key, text in parse_qsl(query, keep_blank_values=True, strict_parsing=True):
+    for key, text in parse_qsl(twin.query, keep_blank_values=True, strict_parsing=True):
         try:
             if key == "calibration_seed":
                 seed = int(text)
@@ -103,7 +101,7 @@ def _twin_query(
         servos = spec.action_dim
         realism = realism.with_calibration_errors(spec.name, seed, servos)
     realism = realism.with_changes(**changes)
-    return base, {**options, "realism": realism}
+    return {**options, "realism": realism}
 
 
 def _field_value(annotation: str, text: str) -> object:

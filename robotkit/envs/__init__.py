@@ -7,6 +7,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from robotkit.targets import TWIN, parse_task
+
 ENV_IDS: dict[str, tuple[str, str]] = {
     # id -> (robot, entry point)
     "robotkit/Pendulum-v0": ("pendulum", "robotkit.envs.pendulum:PendulumEnv"),
@@ -18,7 +20,7 @@ ENV_IDS: dict[str, tuple[str, str]] = {
 def env_id_for(robot: str, discrete: bool = False) -> str:
     """The env id of ``robot`` in continuous or discrete mode (a Gymnasium task's own id, in
     the mode its actions have); a clear error if none."""
-    if robot.startswith("gym:"):
+    if parse_task(robot).is_gym:
         from robotkit.robots.gym_task import gym_task
 
         task = gym_task(robot)
@@ -57,8 +59,8 @@ def make_env(
     """The env of ``robot`` on ``device`` (its twin by default), or a Gymnasium task's env
     (``gym:<env id>``, which has no device)."""
     env_id = env_id_for(robot, discrete)
-    if robot.startswith("gym:"):
-        if device != "twin" or options:
+    if parse_task(robot).is_gym:
+        if device != TWIN or options:
             raise ValueError(f"{robot} is a Gymnasium task: it has no device or twin options")
         env = gym.make(env_id, render_mode=render_mode)
         if env.observation_space.dtype != np.float32:  # MuJoCo's tasks observe float64

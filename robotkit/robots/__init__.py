@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 
 from robotkit.robots.base import DiscreteAction, ObservationField, RewardBreakdown, RobotSpec
+from robotkit.targets import parse_task
 
 # name -> "module:attribute"; imported on first use so one robot's module never slows another.
 _SPECS = {
@@ -21,7 +22,7 @@ def robot_names() -> tuple[str, ...]:
 def get_robot(name: str) -> RobotSpec:
     """The spec of robot ``name`` (or of a Gymnasium task, ``gym:<env id>``); a clear
     ``ValueError`` for an unknown name."""
-    if name.startswith("gym:"):
+    if parse_task(name).is_gym:
         from robotkit.robots.gym_task import gym_task
 
         return gym_task(name)

@@ -16,14 +16,14 @@ import gymnasium as gym
 import numpy as np
 
 from robotkit.robots.base import DiscreteAction, ObservationField, RewardBreakdown, RobotSpec
+from robotkit.targets import parse_task
 
-GYM_PREFIX = "gym:"
 DEFAULT_EPISODE_STEPS = 1_000
 """Episode length of an env whose registration gives none."""
 
 
 def is_gym_task(name: str) -> bool:
-    return name.startswith(GYM_PREFIX)
+    return parse_task(name).is_gym
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def gym_task(name: str) -> GymTaskSpec:
     """The spec of ``gym:<env id>``; ValueError for an id Gymnasium does not know, or an env
     whose spaces robotkit's policies cannot act in (a 1-D box of observations, and a 1-D box
     or a discrete set of actions)."""
-    env_id = name.removeprefix(GYM_PREFIX)
+    env_id = parse_task(name).gym_id or name
     try:
         registration = gym.spec(env_id)
         env = gym.make(env_id)

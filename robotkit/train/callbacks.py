@@ -170,7 +170,7 @@ class EvalVideo(Callback):
         from robotkit.train.loop import make_env
         from robotkit.video import check_video_target
 
-        if not trainer.config.device.startswith("twin"):
+        if not trainer.config.on_twin:
             raise ValueError(
                 f"evaluation videos render the twin; {trainer.config.device} is a robot"
             )

@@ -36,6 +36,7 @@ from robotkit.agents.exploration import EXPLORATION_NOISES
 from robotkit.agents.networks import FEATURE_INITS
 from robotkit.agents.registry import get_algo
 from robotkit.robots import get_robot
+from robotkit.targets import TWIN, Task, is_twin, parse_task
 from robotkit.train.cpu import compiler_available, cpu_info
 
 OBSERVATION_NORMS = ("bounds", "typical", "none")
@@ -273,10 +274,21 @@ class TrainConfig:
         assert self.warmup_steps is not None and self.update_every is not None
         return max(0, self.steps - self.warmup_steps) // self.update_every
 
+    @property
+    def task(self) -> Task:
+        """``robot`` parsed: a robot of the kit or a Gymnasium env."""
+        return parse_task(self.robot)
+
+    @property
+    def on_twin(self) -> bool:
+        """Whether ``device`` is the in-process twin (False for a board, or an unknown URL
+        that opening the device then reports)."""
+        return is_twin(self.device)
+
     def learner_thread(self) -> bool:
         """Whether updates run on a thread beside the control loop."""
         if self.learner == "auto":
-            return not self.device.startswith("twin")
+            return not self.on_twin
         return self.learner == "thread"
 
     def resolved(self) -> TrainConfig:
@@ -295,7 +307,7 @@ class TrainConfig:
         default("update_every", 10 if dqn else 1)
         default("encoder_seed", self.seed)
         robot = ROBOT_DEFAULTS.get(self.robot, RobotDefaults())
-        if self.robot.startswith("gym:"):
+        if self.task.is_gym:
             robot = GYM_TASK_DEFAULTS
         if info.family not in robot.families:
             robot = RobotDefaults()
@@ -343,7 +355,7 @@ class TrainConfig:
             raise ValueError(
                 f"feature-init must be one of {', '.join(FEATURE_INITS)}, got {self.feature_init!r}"
             )
-        if self.robot.startswith("gym:") and self.device != "twin":
+        if self.task.is_gym and self.device != TWIN:
             raise ValueError(f"{self.robot} is a Gymnasium task: it has no --device")
         if self.observation_norm in ("bounds", "typical"):
             spec = get_robot(self.robot)

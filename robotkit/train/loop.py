@@ -353,7 +353,7 @@ class Trainer:
 
     def run_training(self) -> TrainResult:
         c = self.config
-        twin = c.device.startswith("twin")
+        twin = c.on_twin
         with self._discarded_if_it_fails():  # a device that cannot be opened, a bad callback
             link = DeviceLink(lambda: make_env(c), c.device_patience_s, self.run.path / FAULT_LOG)
             try:

@@ -7,6 +7,7 @@ from typing import Any
 from robotkit.devices.base import Device
 from robotkit.devices.twin.realism import PRESETS, TwinRealism, preset, realism_for
 from robotkit.robots.base import RobotSpec
+from robotkit.targets import TwinURL, parse_device
 
 
 def make_twin(spec: RobotSpec, url: str, discrete: bool, **options: Any) -> Device:
@@ -15,12 +16,15 @@ def make_twin(spec: RobotSpec, url: str, discrete: bool, **options: Any) -> Devi
     delays and imperfections the paper blames) or ``twin://randomized`` (the default with
     per-episode draws around it); ``options`` may carry ``realism`` (which wins over the
     preset) and ``mcu_config``. Any other preset is a ValueError."""
-    name = "" if url == "twin" else url.removeprefix("twin://")
-    if not url.startswith("twin://") and url != "twin":
+    try:
+        twin = parse_device(url)
+    except ValueError:
+        twin = None
+    if not isinstance(twin, TwinURL):
         raise ValueError(f"not a twin URL: {url!r}")
     if "realism" not in options:
         # realism_for: the quadruped's hardware leaves out the pendulum's deadband and play
-        options["realism"] = realism_for(spec.name, name)
+        options["realism"] = realism_for(spec.name, twin.name)
     if spec.name == "pendulum":
         from robotkit.devices.twin.pendulum import PendulumTwin
 
