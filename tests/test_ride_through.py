@@ -16,16 +16,18 @@ pytest.importorskip("torch")
 from robotkit.devices.server import DeviceServer, ServerThread
 from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.twin import make_twin
+from robotkit.robots.base import RobotSpec
 from robotkit.robots.pendulum import PENDULUM
+from robotkit.robots.quadruped import QUADRUPED
 from robotkit.train.config import TrainConfig
 from robotkit.train.loop import Trainer, TrainingStopped, TrainResult
 
 pytestmark = pytest.mark.broker
 
 
-def board(url: str) -> ServerThread:
+def board(url: str, robot: RobotSpec = PENDULUM) -> ServerThread:
     """A served twin: a fresh board (a new MCU, new sequence numbers) each call."""
-    twin = make_twin(PENDULUM, "twin", discrete=False)
+    twin = make_twin(robot, "twin", discrete=False)
     transport = MqttTransport(MqttAddress.parse(url), role="device", wait_for_broker=True)
     return ServerThread(DeviceServer(twin, transport, lockstep=True))
 
@@ -122,3 +124,34 @@ def test_a_device_that_stays_away_stops_the_run_after_its_patience(
     assert rows[-1]["outcome"] == "gave up"
     assert float(rows[-1]["downtime_s"]) >= 2.0
     assert (tmp_path / "run" / "checkpoints" / "latest").exists()
+
+
+@pytest.mark.slow  # about 10 s on a loaded machine
+def test_a_board_that_comes_back_as_another_robot_stops_the_run_at_once(
+    mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    """A refusal is not waited out: the run stops with the reason, its steps checkpointed."""
+    config = tiny_run(mosquitto, patience_s=60.0, timeout_s=0.5)
+    served = board(mosquitto.url())
+    served.__enter__()
+    trainer = Trainer(config, tmp_path / "run")
+    thread, outcome = train_in_background(trainer)
+    impostor: ServerThread | None = None
+    try:
+        wait_for(lambda: trainer.step >= 150)
+        served.__exit__(None, None, None)
+        impostor = board(mosquitto.url(), QUADRUPED)  # same robot id, another robot
+        impostor.__enter__()
+        thread.join(timeout=30)  # well inside the 60 s patience
+        assert not thread.is_alive()
+    finally:
+        served.__exit__(None, None, None)
+        if impostor is not None:
+            impostor.__exit__(None, None, None)
+    assert len(outcome) == 1 and isinstance(outcome[0], TrainingStopped), outcome
+    assert "is a quadruped, not a pendulum" in str(outcome[0])
+    rows = faults(tmp_path / "run")
+    assert rows[-1]["outcome"] == "refused"
+    assert "is a quadruped" in rows[-1]["error"]
+    latest = (tmp_path / "run" / "checkpoints" / "latest").read_text().strip()
+    assert int(latest.rsplit("_", 1)[-1]) == outcome[0].step >= 150  # nothing answered is lost

@@ -28,7 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from robotkit.devices import DeviceTimeout
+from robotkit.devices import DeviceError, DeviceTimeout
 
 logger = logging.getLogger(__name__)
 
@@ -38,7 +38,8 @@ MAX_RETRY_S = 8.0
 """The longest wait between two tries."""
 FAULT_COLUMNS = ("steps", "time_s", "downtime_s", "tries", "outcome", "error")
 """Columns of ``faults.csv``: the run's step at the fault, the run's clock, the seconds
-until the device was back (or given up on), the reopen tries, ``resumed`` or ``gave up``."""
+until the device was back (or given up on), the reopen tries, ``resumed``, ``gave up`` or
+``refused`` (the device answered as another robot, or the broker refused the login)."""
 
 
 class DeviceLink:
@@ -96,6 +97,9 @@ class DeviceLink:
                 with contextlib.suppress(Exception):
                     self.env.close()
                 continue
+            except DeviceError as error:  # a refusal: another robot, credentials; not retried
+                self._record(step, run_time_s, time.monotonic() - started, tries, "refused", error)
+                raise
             waited = time.monotonic() - started
             self.faults += 1
             self.downtime_s += waited

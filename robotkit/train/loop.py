@@ -25,7 +25,7 @@ import torch
 from robotkit.agents.encoder import GRUEncoder
 from robotkit.agents.policy import TorchPolicy, build_policy
 from robotkit.agents.registry import get_algo, make_agent
-from robotkit.devices import DeviceTimeout
+from robotkit.devices import DeviceError, DeviceTimeout
 from robotkit.envs import env_id_for
 from robotkit.envs import make_env as make_robot_env
 from robotkit.robots import get_robot
@@ -380,6 +380,13 @@ class Trainer:
             self.save_checkpoint()
             raise TrainingStopped(
                 f"the device went silent at step {self.step} ({error}); checkpoint saved",
+                self.run.path,
+                self.step,
+            ) from error
+        except DeviceError as error:  # a refusal (another robot, the login): not waited out
+            self.save_checkpoint()
+            raise TrainingStopped(
+                f"the device refused the run at step {self.step} ({error}); checkpoint saved",
                 self.run.path,
                 self.step,
             ) from error
