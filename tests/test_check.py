@@ -9,13 +9,16 @@ from broker import Mosquitto
 from click.testing import CliRunner
 from test_calibrate import _sim_device
 
-from robotkit.bringup.check import latency_histogram
+from robotkit.bringup.check import SPIN_PROBES, CheckItem, check_spin, latency_histogram
 from robotkit.bringup.served import open_calibrating_server
 from robotkit.cli import main
+from robotkit.devices import make_device
 from robotkit.devices.server import DeviceServer, ServerThread
+from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.transports.serial import PtyEndpoint
 from robotkit.devices.twin import make_twin
 from robotkit.mcu.pendulum import PendulumMcuConfig
+from robotkit.protocol import MessageId
 from robotkit.robots.pendulum import PENDULUM
 
 CASES = [
@@ -84,6 +87,71 @@ def test_the_watchdog_trips_on_a_real_time_device(mosquitto: Mosquitto) -> None:
     # The servo step's figures on a real-time device follow the host's load (a CI run with
     # both cores busy training measured a steady error of 0.020 rad against the 0.02
     # limit); the lockstep cases above assert them, and that nothing else fails.
+
+
+class LateTickServer(DeviceServer):
+    """A real-time served twin on a busy host. For the first ``late`` spin probes, as the
+    probe's record write came in, the server had been descheduled for 0.2 s just as a
+    stream tick fell due: on waking it runs that overdue tick (and skips ahead rather than
+    burst, as it does) before it reads the write. The next tick then sees the probe's
+    300-count jump over 0.225 s, 1.3 rev/s: under the limit, and rightly without SPIN."""
+
+    def __init__(self, *args: object, late: int = 1, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.late = late
+        self.writes = 0
+
+    def handle(self, data: bytes) -> None:
+        if len(data) > 2 and data[2] == MessageId.WRITE_CALIBRATION:
+            self.writes += 1  # a probe writes the shifted record, then restores it
+            if self.writes % 2 == 1 and self.writes // 2 < self.late:
+                time.sleep(0.2)
+                self._tick()
+        super().handle(data)
+
+
+def _spin_item(mosquitto: Mosquitto, late: int, spin_limit_rev_s: float = 2.0) -> CheckItem:
+    config = PendulumMcuConfig(spin_limit_rev_s=spin_limit_rev_s)
+    twin = make_twin(PENDULUM, "twin", False, mcu_config=config)  # a 1024-count encoder
+    transport = MqttTransport(MqttAddress.parse(mosquitto.url("pend")), "device")
+    with ServerThread(LateTickServer(twin, transport, late=late)):
+        device = make_device(PENDULUM, mosquitto.url("pend", query="timeout=2&servo_stop_ms=0"))
+        try:
+            device.reset(seed=0)
+            return check_spin(device, PENDULUM)  # type: ignore[arg-type]
+        finally:
+            device.close()
+
+
+@pytest.mark.broker
+def test_the_spin_limit_passes_a_real_time_twin_whose_tick_came_late(
+    mosquitto: Mosquitto,
+) -> None:
+    """One probe was all: a late tick made it "SPIN False on a 300-count encoder jump"."""
+    item = _spin_item(mosquitto, late=1)
+    assert item.passed, item.figures
+    assert item.figures.startswith("SPIN True at") and f"probe 2 of {SPIN_PROBES}" in item.figures
+
+
+@pytest.mark.broker
+def test_the_spin_limit_still_fails_a_board_that_ignores_it_in_real_time(
+    mosquitto: Mosquitto,
+) -> None:
+    """The reported speed is past the limit and SPIN is not raised: late tick or not."""
+    item = _spin_item(mosquitto, late=1, spin_limit_rev_s=1e3)
+    assert item.passed is False
+    assert item.figures.startswith("SPIN False at -11.7 rev/s reported"), item.figures
+
+
+@pytest.mark.slow
+@pytest.mark.broker
+def test_the_spin_limit_fails_when_no_probe_shows_the_limit_crossed(mosquitto: Mosquitto):
+    """Every probe came late: nothing proves the limit works, and the item says why."""
+    item = _spin_item(mosquitto, late=SPIN_PROBES)
+    assert item.passed is False
+    assert f"no tick reported 2 rev/s on a 300-count encoder jump in {SPIN_PROBES} probes" in (
+        item.figures
+    ), item.figures
 
 
 def test_the_histogram_counts_every_sample() -> None:

@@ -18,7 +18,7 @@ import numpy as np
 from robotkit.bringup.calibrate import CalibratingDevice, hold, periods, read_record, write_checked
 from robotkit.mcu.core import SafetyFlag
 from robotkit.robots.base import RobotSpec
-from robotkit.robots.pendulum import ARM_RANGE_RAD, ENCODER_COUNTS
+from robotkit.robots.pendulum import ARM_RANGE_RAD, ENCODER_COUNTS, SPIN_LIMIT_REV_S
 from robotkit.robots.quadruped import SERVO_ACTION_RANGE_RAD, SERVO_NAMES
 
 PINGS = 50
@@ -53,6 +53,11 @@ period, 11.7 rev/s over a 25 ms stream tick, beyond the 2 rev/s limit with the p
 rest. Restoring the record jumps back, and trips once more."""
 SPIN_PROBE_S = 0.3
 """How long the probe record stays in force."""
+SPIN_PROBES = 3
+"""Probes at most, while none shows a tick that reports the limit crossed. A board ticks on
+its timer; a served twin on a busy host may tick late, and 300 counts over a tick longer
+than 146 ms read under 2 rev/s, rightly without SPIN. With one probe, a check of a
+real-time served twin failed 3 times in 3 on a loaded host (issue #30)."""
 SPIN_SETTLE_S = 0.3
 """After the restore: its own jump back trips SPIN once; then it must stay clear."""
 HOLD_TOLERANCE = 2e-3
@@ -236,46 +241,66 @@ def check_end_stop(device: CalibratingDevice, spec: RobotSpec) -> CheckItem:
 
 @dataclass(frozen=True)
 class SpinProbe:
-    """What :func:`check_spin` saw."""
+    """What :func:`check_spin` saw. It judges the board by what the board reports: the
+    speed it derived on each tick and whether that tick carried SPIN (the safety loop trips
+    on exactly that speed), not by whether a timing window caught the trip."""
 
     before: bool
     """SPIN raised before the probe (the pendulum itself spinning: nothing to learn)."""
-    tripped: bool
-    """SPIN raised while the shifted offset was in force."""
+    probes: int
+    """Probes run (another follows one in which no tick reported the limit crossed)."""
+    fastest_rev_s: float
+    """The largest speed any tick of the last probe reported (signed; nan: none seen)."""
+    ignored_rev_s: float
+    """A speed at or past the limit that a tick reported without SPIN (nan: none)."""
     apparent_rev_s: float
     """The pendulum's speed reported on the tick that raised SPIN (nan: none did)."""
     hold_gap: float
     """|set point − arm / range| on that tick (normalised; 0 when the servo holds)."""
     cleared: bool
-    """No SPIN over the second SPIN_SETTLE_S of the rest after the restore."""
+    """No tick under the limit carried SPIN over the second SPIN_SETTLE_S of the rest after
+    the restore."""
+
+    @property
+    def crossed(self) -> bool:
+        """Some tick reported a speed at or past the limit."""
+        return abs(self.fastest_rev_s) >= SPIN_LIMIT_REV_S
 
     @property
     def passed(self) -> bool:
         held = self.hold_gap <= HOLD_TOLERANCE
-        return not self.before and self.tripped and held and self.cleared
+        ignored = not math.isnan(self.ignored_rev_s)
+        return not self.before and self.crossed and not ignored and held and self.cleared
 
     def figures(self) -> str:
         if self.before:
             return "SPIN raised before the probe: let the pendulum hang still"
-        if not self.tripped:
-            return f"SPIN False on a {SPIN_PROBE_COUNTS:g}-count encoder jump"
+        jump = f"a {SPIN_PROBE_COUNTS:g}-count encoder jump"
+        if not math.isnan(self.ignored_rev_s):
+            return (
+                f"SPIN False at {self.ignored_rev_s:+.1f} rev/s reported on {jump} "
+                f"(limit {SPIN_LIMIT_REV_S:g} rev/s)"
+            )
+        if not self.crossed:
+            return (
+                f"no tick reported {SPIN_LIMIT_REV_S:g} rev/s on {jump} in {self.probes} "
+                f"probes (fastest {self.fastest_rev_s:+.1f} rev/s): the board saw the jump "
+                "over too long a tick (a late tick: a busy host?) or misses it"
+            )
         held = "held" if self.hold_gap <= HOLD_TOLERANCE else "NOT held"
+        tries = f", probe {self.probes} of {SPIN_PROBES}" if self.probes > 1 else ""
         return (
             f"SPIN True at {self.apparent_rev_s:+.1f} rev/s (apparent), servo {held} "
-            f"(gap {self.hold_gap:.4f}), cleared after {self.cleared}"
+            f"(gap {self.hold_gap:.4f}), cleared after {self.cleared}{tries}"
         )
 
 
-def check_spin(device: CalibratingDevice, spec: RobotSpec) -> CheckItem:
-    """Pendulum: a speed at or beyond the spin limit must raise SPIN and halt the servo,
-    and SPIN must clear once the speed is back below. Probed through the encoder offset
-    (SPIN_PROBE_COUNTS), restored afterwards; the servo is mid-step when the probe lands,
-    so a servo that keeps following shows a gap between its set point and the arm."""
-    period = spec.control_period_s
-    rest = np.zeros(1, np.float32)
-    step = np.array([STEP_COMMAND], np.float32)
-    before = _raised(device, rest, periods(0.3, period)) | device.step(step).safety
-    original = read_record(device, "pendulum")
+def _spin_probe(
+    device: CalibratingDevice, original: Any, step: np.ndarray, count: int
+) -> list[Any]:
+    """Every reading while the record's encoder offset is shifted by SPIN_PROBE_COUNTS (a
+    RemoteDevice's whole stream: in real time SPIN lasts one stream tick, maybe between two
+    steps); the record is restored afterwards."""
     shifted = (original.values["encoder_offset_counts"] + SPIN_PROBE_COUNTS) % ENCODER_COUNTS
     streamed: list[Any] = []
     watching = hasattr(device, "observed")  # a RemoteDevice: every observation it receives
@@ -283,21 +308,58 @@ def check_spin(device: CalibratingDevice, spec: RobotSpec) -> CheckItem:
         if watching:
             device.observed = streamed  # type: ignore[attr-defined]
         write_checked(device, original.replace(encoder_offset_counts=shifted))
-        probe = [device.step(step) for _ in range(periods(SPIN_PROBE_S, period))]
+        probe = [device.step(step) for _ in range(count)]
     finally:
         if watching:
             device.observed = None  # type: ignore[attr-defined]
         write_checked(device, original)
-    probe = streamed or probe  # real time: SPIN lasts one stream tick, maybe between steps
+    return streamed or probe
+
+
+def check_spin(device: CalibratingDevice, spec: RobotSpec) -> CheckItem:
+    """Pendulum: a tick that reports a speed at or beyond the spin limit must raise SPIN and
+    halt the servo, and SPIN must clear once the speed is back below. Probed through the
+    encoder offset (SPIN_PROBE_COUNTS), restored afterwards; the servo is mid-step when the
+    probe lands, so a servo that keeps following shows a gap between its set point and the
+    arm. A probe in which no tick reported the limit crossed proves nothing either way (a
+    served twin on a loaded host may tick late and see the jump over a long tick), so
+    another follows, up to SPIN_PROBES."""
+    period = spec.control_period_s
+    rest = np.zeros(1, np.float32)
+    step = np.array([STEP_COMMAND], np.float32)
+    before = _raised(device, rest, periods(0.3, period)) | device.step(step).safety
+    if before & SafetyFlag.SPIN:
+        result = SpinProbe(True, 0, math.nan, math.nan, math.nan, math.inf, False)
+        return CheckItem("spin limit", False, result.figures())
+    original = read_record(device, "pendulum")
+    probes = 0
+    while True:
+        probes += 1
+        readings = _spin_probe(device, original, step, periods(SPIN_PROBE_S, period))
+        speeds = [float(np.asarray(r.observation)[2]) for r in readings]
+        if probes == SPIN_PROBES or any(abs(v) >= SPIN_LIMIT_REV_S for v in speeds):
+            break
+        hold(device, rest, periods(SPIN_SETTLE_S, period))  # the restore's jump, if seen
+    fastest = max(speeds, key=abs, default=math.nan)
+    fast = [
+        (reading, speed)
+        for reading, speed in zip(readings, speeds, strict=True)
+        if abs(speed) >= SPIN_LIMIT_REV_S
+    ]
+    ignored = next((v for r, v in fast if not r.safety & SafetyFlag.SPIN), math.nan)
+    trip = next((r for r, _ in fast if r.safety & SafetyFlag.SPIN), None)
     hold(device, rest, periods(SPIN_SETTLE_S, period))
-    cleared = not _raised(device, rest, periods(SPIN_SETTLE_S, period)) & SafetyFlag.SPIN
-    trip = next((r for r in probe if r.safety & SafetyFlag.SPIN), None)
+    settled = [device.step(rest) for _ in range(periods(SPIN_SETTLE_S, period))]
+    cleared = not any(
+        r.safety & SafetyFlag.SPIN and abs(float(np.asarray(r.observation)[2])) < SPIN_LIMIT_REV_S
+        for r in settled
+    )
     rev_s, gap = math.nan, math.inf
     if trip is not None:
         observation = np.asarray(trip.observation, np.float64)
         rev_s = float(observation[2])
         gap = float(abs(observation[5] - observation[3] / ARM_RANGE_RAD))
-    result = SpinProbe(bool(before & SafetyFlag.SPIN), trip is not None, rev_s, gap, cleared)
+    result = SpinProbe(False, probes, fastest, ignored, rev_s, gap, cleared)
     return CheckItem("spin limit", result.passed, result.figures())
 
 
