@@ -306,7 +306,9 @@ class RemoteDevice:
         over MQTT crawl: about 3 ms a chunk on loopback, 46 ms through a broker without
         TCP_NODELAY, and a blob is thousands of chunks."""
         blob = bytes(blob)
-        window = max(1, int(window or getattr(self.transport, "send_window", 1)))
+        if window is None:
+            window = int(getattr(self.transport, "send_window", 1))
+        window = max(1, window)
         self._policy_command(PolicyBegin(len(blob), zlib.crc32(blob)))
         in_flight: deque[tuple[int, int]] = deque()  # (command seq, blob bytes up to its end)
         refused: PolicyRefusedError | None = None
