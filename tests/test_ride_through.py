@@ -104,22 +104,38 @@ def test_training_rides_through_a_broker_restart_and_a_board_reboot(
     assert trainer.replay.transitions == 900  # every answered step is kept
 
 
+def run_that_loses_its_board(
+    mosquitto: Mosquitto, run_dir: Path, patience_s: float, replacement: RobotSpec | None = None
+) -> TrainingStopped:
+    """A tiny run whose board goes away at step 150 (and, with ``replacement``, another
+    robot's board answers under its id): what the run stopped with."""
+    config = tiny_run(mosquitto, patience_s=patience_s, timeout_s=0.5)
+    served = board(mosquitto.url())
+    served.__enter__()
+    trainer = Trainer(config, run_dir)
+    thread, outcome = train_in_background(trainer)
+    replaced: ServerThread | None = None
+    try:
+        wait_for(lambda: trainer.step >= 150)
+        served.__exit__(None, None, None)
+        if replacement is not None:
+            replaced = board(mosquitto.url(), replacement)
+            replaced.__enter__()
+        thread.join(timeout=60)
+        assert not thread.is_alive()
+    finally:
+        served.__exit__(None, None, None)
+        if replaced is not None:
+            replaced.__exit__(None, None, None)
+    assert len(outcome) == 1 and isinstance(outcome[0], TrainingStopped), outcome
+    return outcome[0]
+
+
 def test_a_device_that_stays_away_stops_the_run_after_its_patience(
     mosquitto: Mosquitto, tmp_path: Path
 ) -> None:
-    config = tiny_run(mosquitto, patience_s=2.0, timeout_s=0.5)
-    served = board(mosquitto.url())
-    served.__enter__()
-    trainer = Trainer(config, tmp_path / "run")
-    thread, outcome = train_in_background(trainer)
-    try:
-        wait_for(lambda: trainer.step >= 150)
-    finally:
-        served.__exit__(None, None, None)
-    thread.join(timeout=60)
-    assert not thread.is_alive()
-    assert len(outcome) == 1 and isinstance(outcome[0], TrainingStopped)
-    assert "not back within --device-patience 2 s" in str(outcome[0])
+    stopped = run_that_loses_its_board(mosquitto, tmp_path / "run", patience_s=2.0)
+    assert "not back within --device-patience 2 s" in str(stopped)
     rows = faults(tmp_path / "run")
     assert rows[-1]["outcome"] == "gave up"
     assert float(rows[-1]["downtime_s"]) >= 2.0
@@ -131,27 +147,10 @@ def test_a_board_that_comes_back_as_another_robot_stops_the_run_at_once(
     mosquitto: Mosquitto, tmp_path: Path
 ) -> None:
     """A refusal is not waited out: the run stops with the reason, its steps checkpointed."""
-    config = tiny_run(mosquitto, patience_s=60.0, timeout_s=0.5)
-    served = board(mosquitto.url())
-    served.__enter__()
-    trainer = Trainer(config, tmp_path / "run")
-    thread, outcome = train_in_background(trainer)
-    impostor: ServerThread | None = None
-    try:
-        wait_for(lambda: trainer.step >= 150)
-        served.__exit__(None, None, None)
-        impostor = board(mosquitto.url(), QUADRUPED)  # same robot id, another robot
-        impostor.__enter__()
-        thread.join(timeout=30)  # well inside the 60 s patience
-        assert not thread.is_alive()
-    finally:
-        served.__exit__(None, None, None)
-        if impostor is not None:
-            impostor.__exit__(None, None, None)
-    assert len(outcome) == 1 and isinstance(outcome[0], TrainingStopped), outcome
-    assert "is a quadruped, not a pendulum" in str(outcome[0])
+    stopped = run_that_loses_its_board(mosquitto, tmp_path / "run", 60.0, QUADRUPED)
+    assert "is a quadruped, not a pendulum" in str(stopped)
     rows = faults(tmp_path / "run")
-    assert rows[-1]["outcome"] == "refused"
-    assert "is a quadruped" in rows[-1]["error"]
+    assert rows[-1]["outcome"] == "refused" and "is a quadruped" in rows[-1]["error"]
+    assert float(rows[-1]["downtime_s"]) < 30.0  # not the 60 s patience
     latest = (tmp_path / "run" / "checkpoints" / "latest").read_text().strip()
-    assert int(latest.rsplit("_", 1)[-1]) == outcome[0].step >= 150  # nothing answered is lost
+    assert int(latest.rsplit("_", 1)[-1]) == stopped.step >= 150  # nothing answered is lost
