@@ -2,21 +2,31 @@
 
 from __future__ import annotations
 
+import math
 import time
 
+import numpy as np
 import pytest
 from broker import Mosquitto
 from click.testing import CliRunner
 from test_calibrate import _sim_device
 
-from robotkit.bringup.check import SPIN_PROBES, CheckItem, check_spin, latency_histogram
+from robotkit.bringup.check import (
+    SPIN_PROBE_COUNTS,
+    SPIN_PROBES,
+    CheckItem,
+    check_spin,
+    latency_histogram,
+)
 from robotkit.bringup.served import open_calibrating_server
+from robotkit.calibration import CalibrationRecord
 from robotkit.cli import main
 from robotkit.devices import make_device
 from robotkit.devices.server import DeviceServer, ServerThread
 from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.transports.serial import PtyEndpoint
 from robotkit.devices.twin import make_twin
+from robotkit.devices.twin.pendulum import PendulumTwin
 from robotkit.mcu.pendulum import PendulumMcuConfig
 from robotkit.protocol import MessageId
 from robotkit.robots.pendulum import PENDULUM
@@ -70,6 +80,98 @@ def test_check_fails_a_board_that_does_not_honour_the_spin_limit() -> None:
     failed = [line for line in result.output.splitlines() if line.startswith("FAIL ")]
     assert result.exit_code == 1, result.output
     assert len(failed) == 1 and "spin limit" in failed[0] and "SPIN False" in failed[0], failed
+
+
+README_TWIN = "twin://ideal?calibration_seed=7"
+"""The twin the README's bring-up line serves (``robotkit sim-device pendulum --serial
+--twin-url ...``): exact sensing, a 2**24-count encoder, one unit's calibration errors."""
+LOCKSTEP_SERIAL = "period=0&timeout=5&command_timeout=5"
+SPIN_TWINS = [README_TWIN, "twin", "twin://hardware", "twin?encoder_counts=4096"]
+
+
+def _spin_over_pty(twin: PendulumTwin, lockstep: bool = True) -> CheckItem:
+    """``check_spin`` through a real pty against ``twin`` served as a board."""
+    endpoint = PtyEndpoint()
+    with ServerThread(DeviceServer(twin, endpoint.transport(), lockstep=lockstep)):
+        query = LOCKSTEP_SERIAL if lockstep else "timeout=2&servo_stop_ms=0"
+        device = make_device(PENDULUM, f"serial://{endpoint.path}?{query}")
+        try:
+            device.reset(seed=0)
+            return check_spin(device, PENDULUM)  # type: ignore[arg-type]
+        finally:
+            device.close()
+
+
+def _served_twin(url: str, spin_limit_rev_s: float = 2.0) -> PendulumTwin:
+    named = make_device(PENDULUM, url)  # the URL's realism, query included
+    realism = named.realism  # type: ignore[attr-defined]
+    named.close()
+    config = PendulumMcuConfig(spin_limit_rev_s=spin_limit_rev_s)
+    twin = make_twin(PENDULUM, "twin", False, realism=realism, mcu_config=config)
+    assert isinstance(twin, PendulumTwin)
+    return twin
+
+
+def _assert_the_probes_jump(item: CheckItem) -> None:
+    """The reported speed is the probe's 300 counts of 1024 over one 60 ms lockstep period
+    (-4.9 rev/s), give or take the pendulum's own swing (under 1 rev/s here)."""
+    reported = float(item.figures.split(" at ", 1)[1].split(" rev/s", 1)[0])
+    jump = -SPIN_PROBE_COUNTS / 1024 / PENDULUM.control_period_s
+    assert reported == pytest.approx(jump, abs=1.0), item.figures
+
+
+@pytest.mark.parametrize("url", SPIN_TWINS)
+def test_the_record_turns_every_twins_encoder_by_the_boards_counts(url: str) -> None:
+    """The record's ``encoder_offset_counts`` counts the board's 1024 a turn, whatever the
+    twin's own resolution: the ideal twin's 2**24-count encoder took them as its own counts,
+    so the spin probe's 300 counts were 0.0007 rev/s and calibrating it changed nothing."""
+    twin = _served_twin(url)
+    try:
+        twin.reset(seed=0)
+        rest = np.zeros(1, np.float32)
+        before = twin.step(rest).observation
+        record = twin.unit.record or CalibrationRecord.default("pendulum")
+        twin.install_calibration(record.replace(encoder_offset_counts=SPIN_PROBE_COUNTS))
+        after = twin.step(rest).observation
+    finally:
+        twin.close()
+    turned = math.atan2(before[1], before[0]) - math.atan2(after[1], after[0])
+    expected = SPIN_PROBE_COUNTS / 1024 * 2 * math.pi
+    # one period of the pendulum's own swing (under 1 rev/s here) on top of the probe's turn
+    assert math.remainder(turned - expected, 2 * math.pi) == pytest.approx(0, abs=0.4)
+    assert abs(after[2]) > SPIN_PROBE_COUNTS / 1024 / PENDULUM.control_period_s - 1.0
+
+
+@pytest.mark.parametrize("url", SPIN_TWINS)
+def test_the_spin_limit_passes_every_twin_over_a_pty(url: str) -> None:
+    """README's bring-up twin failed with "no tick reported 2 rev/s ... (fastest -0.6
+    rev/s)" on every run: the probe's jump never reached its encoder."""
+    item = _spin_over_pty(_served_twin(url))
+    assert item.passed, item.figures
+    assert item.figures.startswith("SPIN True at"), item.figures
+    _assert_the_probes_jump(item)
+
+
+@pytest.mark.parametrize("url", SPIN_TWINS)
+def test_the_spin_limit_fails_a_board_that_ignores_it_on_every_twin(url: str) -> None:
+    item = _spin_over_pty(_served_twin(url, spin_limit_rev_s=1e3))
+    assert item.passed is False
+    assert item.figures.startswith("SPIN False at"), item.figures
+    _assert_the_probes_jump(item)
+
+
+def test_the_spin_limit_passes_the_readmes_twin_in_real_time() -> None:
+    """As the README serves it: ``sim-device --serial`` without ``--lockstep``."""
+    server, where = open_calibrating_server("pendulum", README_TWIN, serial_path="pty")
+    with ServerThread(server):
+        device = make_device(PENDULUM, f"serial://{where}?timeout=2&servo_stop_ms=0")
+        try:
+            device.reset(seed=0)
+            item = check_spin(device, PENDULUM)  # type: ignore[arg-type]
+        finally:
+            device.close()
+    assert item.passed, item.figures
+    assert item.figures.startswith("SPIN True at"), item.figures
 
 
 @pytest.mark.broker

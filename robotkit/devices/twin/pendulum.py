@@ -33,7 +33,11 @@ class PendulumUnit:
 
     The encoder reads ``encoder_offset`` more than the pendulum's angle; the firmware
     subtracts the record's ``encoder_offset_counts`` (rounded to a whole count) from the raw
-    count before the MCU derives the pendulum's speed from it (``mcu_encoder``).
+    count before the MCU derives the pendulum's speed from it (``mcu_encoder``). The
+    record's offset is in counts of the board's 1024-count encoder (``calibrate`` writes it
+    so, ``check`` turns it by 300 of them), as its arm figures are in 12-bit ADC counts; a
+    twin with a finer encoder (``twin://ideal``: 2**24 counts) applies it scaled to its own
+    ``encoder_counts``, as it scales the arm figures to its own ADC.
     The feedback potentiometer reads ``counts = 2047.5 + adc_offset + adc_gain·4095/π·arm``
     (12-bit counts); the firmware turns a count into the arm angle with the record,
     ``(counts − arm_center_counts) / arm_counts_per_rad``. A servo command ``u`` (the MCU's
@@ -48,20 +52,26 @@ class PendulumUnit:
     servo_offset_rad: float = 0.0
     servo_sign: float = 1.0
     record: CalibrationRecord | None = None
+    encoder_counts: int = ENCODER_COUNTS
+    """Counts per revolution of the twin's encoder (``TwinRealism.encoder_counts``)."""
 
     @cached_property
     def encoder_shift(self) -> int:
-        """The record's encoder offset as the firmware applies it: ``std::lround``, whole
-        counts (0 without a record)."""
+        """The record's encoder offset as the firmware applies it, in the twin's encoder
+        counts: ``std::lround`` to whole counts (0 without a record). The record counts the
+        board's 1024 a revolution; on a 1024-count twin the scale is exactly 1, so the shift
+        is the firmware's bit for bit."""
         if self.record is None:
             return 0
-        offset = self.record.values["encoder_offset_counts"]
+        offset = self.record.values["encoder_offset_counts"] * self.encoder_counts
+        offset /= ENCODER_COUNTS
         return int(math.copysign(math.floor(abs(offset) + 0.5), offset))
 
-    def mcu_encoder(self, raw: int, counts: int) -> int:
+    def mcu_encoder(self, raw: int) -> int:
         """The count the firmware hands the MCU: the raw count less the record's offset,
-        in [0, counts) (``PendulumCalibration::encoder``)."""
-        return (raw - self.encoder_shift) % counts if self.encoder_shift else raw
+        in [0, encoder_counts) (``PendulumCalibration::encoder``)."""
+        shift = self.encoder_shift
+        return (raw - shift) % self.encoder_counts if shift else raw
 
     @cached_property
     def corrects_arm(self) -> bool:
@@ -228,6 +238,7 @@ class PendulumTwin(TwinBase):
             adc_gain=realism.arm_adc_gain,
             servo_offset_rad=sum(realism.servo_offsets_rad),
             servo_sign=-1.0 if realism.reversed_servos else 1.0,
+            encoder_counts=realism.encoder_counts,
         )
 
     @staticmethod
@@ -323,7 +334,7 @@ class PendulumTwin(TwinBase):
         self.plant.data.ctrl[0] = target
 
     def _tick(self) -> Reading:
-        encoder = self.unit.mcu_encoder(self._read_encoder(), self.realism.encoder_counts)
+        encoder = self.unit.mcu_encoder(self._read_encoder())
         tick = self.mcu.tick(self.now_us(), encoder, self._read_arm())
         return self._reading(tick.observation, tick.safety)
 
