@@ -4,15 +4,15 @@ The RL core: it imports nothing from ``robotkit.train`` (which owns run director
 loop and the CLI's configuration; a test holds that). Loading a policy from a run directory
 is ``robotkit.train.load_policy``.
 
-``robotkit.agents.registry`` imports without torch; everything else needs the ``train``
-extra.
+``robotkit.agents.algorithms`` (the table) and ``robotkit.agents.registry`` (the factory)
+import without torch; everything else needs the ``train`` extra.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from robotkit.agents.registry import ALGORITHMS, AlgoInfo, get_algo
+from robotkit.agents.algorithms import ALGORITHMS, AlgoInfo, get_algo
 
 __all__ = ["ALGORITHMS", "AlgoInfo", "TorchPolicy", "build_policy", "get_algo"]
 

@@ -9,6 +9,7 @@ import torch
 from torch import Tensor, nn
 
 from robotkit._version import __version__
+from robotkit.agents.algorithms import get_algo
 from robotkit.agents.encoder import (
     Encoder,
     GRUEncoder,
@@ -23,7 +24,6 @@ from robotkit.agents.networks import (
     first_linear,
     init_first_layer,
 )
-from robotkit.agents.registry import get_algo
 from robotkit.agents.settings import AgentSettings
 from robotkit.robots import RobotSpec, get_robot
 

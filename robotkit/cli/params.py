@@ -1,4 +1,4 @@
-"""Click parameter types the commands share."""
+"""Click parameter types and checks the commands share."""
 
 from __future__ import annotations
 
@@ -31,3 +31,39 @@ class RobotName(click.ParamType):
             return text
         choices = ", ".join((*robot_names(), "gym:<env id>"))
         self.fail(f"{text!r} is not one of {choices}", param, ctx)
+
+
+def need_torch() -> None:
+    """A one-line error where PyTorch, which the command needs, is not installed."""
+    try:
+        import torch  # noqa: F401
+    except ImportError as error:
+        raise click.ClickException(
+            "training needs PyTorch: pip install 'robotkit[train]'"
+        ) from error
+
+
+def hidden_sizes(
+    ctx: click.Context, param: click.Parameter, value: str | None
+) -> tuple[int, ...] | None:
+    """``--hidden 256,256`` as widths (a click callback)."""
+    if value is None:
+        return None
+    try:
+        return tuple(int(part) for part in value.split(","))
+    except ValueError:
+        raise click.BadParameter(
+            f"expected comma-separated widths like 256,256, got {value!r}"
+        ) from None
+
+
+def grad_clip(ctx: click.Context, param: click.Parameter, value: str | None) -> float | None:
+    """``--grad-clip 0.1`` or ``none`` (0: no clipping; a click callback)."""
+    if value is None:
+        return None
+    if value.lower() in ("none", "off"):
+        return 0.0
+    try:
+        return float(value)
+    except ValueError:
+        raise click.BadParameter(f"expected a number or 'none', got {value!r}") from None

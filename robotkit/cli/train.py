@@ -1,48 +1,27 @@
-"""``robotkit train``, ``robotkit plot`` and ``robotkit encoder-memory``: thin shells over
-``robotkit.train``."""
+"""``robotkit train``: parses its options into TrainConfig fields, has ``robotkit.train``
+plan the run and trains it (``robotkit plot``, ``report``, ``eval`` and ``encoder-memory``
+live beside it, one module each)."""
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import signal
-import statistics
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
 
-from robotkit.agents.registry import ALGORITHMS, get_algo
-from robotkit.cli.params import RobotName
+from robotkit.agents.registry import ALGORITHMS
+from robotkit.cli.params import RobotName, grad_clip, hidden_sizes, need_torch
 from robotkit.cli.progress import ProgressDisplay, fmt_return, library_notes
-from robotkit.robots import get_robot, robot_names
+from robotkit.robots import get_robot
 
 if TYPE_CHECKING:  # imported inside the command, as its other training imports are
     from robotkit.train.callbacks import Callback
     from robotkit.train.config import TrainConfig
-
-
-def _need_torch() -> None:
-    try:
-        import torch  # noqa: F401
-    except ImportError as error:
-        raise click.ClickException(
-            "training needs PyTorch: pip install 'robotkit[train]'"
-        ) from error
-
-
-def _hidden(value: str | None) -> tuple[int, ...] | None:
-    if value is None:
-        return None
-    try:
-        sizes = tuple(int(part) for part in value.split(","))
-    except ValueError:
-        raise click.BadParameter(
-            f"expected comma-separated widths like 256,256, got {value!r}"
-        ) from None
-    return sizes
+    from robotkit.train.loop import TrainResult
+    from robotkit.train.plan import RunPlan
 
 
 @contextlib.contextmanager
@@ -80,30 +59,6 @@ def _stopped(message: str, interrupt: KeyboardInterrupt) -> click.ClickException
     return (Terminated if sigterm else Interrupted)(message)
 
 
-def _short_run_warnings(config: TrainConfig) -> list[str]:
-    """What a run this short will not do: learn, record an episode, an evaluation."""
-    episode = get_robot(config.robot).max_episode_steps
-    warnings = []
-    assert config.warmup_steps is not None and config.batch_size is not None
-    learning_starts = max(config.warmup_steps, config.batch_size)
-    if config.steps <= learning_starts:
-        warnings.append(
-            f"{config.steps:,} steps end inside the {learning_starts:,}-step random warm-up: "
-            "no gradient update will be made; lower --warmup-steps or raise --steps"
-        )
-    if config.steps < episode:
-        warnings.append(
-            f"{config.steps:,} steps is less than one {episode}-step episode: no episode "
-            "return will be recorded"
-        )
-    if config.steps < config.eval_interval:
-        warnings.append(
-            f"{config.steps:,} steps is less than the evaluation interval "
-            f"({config.eval_interval:,}): no evaluation, and no best policy, will be recorded"
-        )
-    return warnings
-
-
 def _session_callbacks(
     config: TrainConfig,
     run_dir: Path,
@@ -131,65 +86,6 @@ def _session_callbacks(
     return callbacks
 
 
-def _grad_clip(value: str | None) -> float | None:
-    if value is None:
-        return None
-    if value.lower() in ("none", "off"):
-        return 0.0
-    try:
-        return float(value)
-    except ValueError:
-        raise click.BadParameter(f"expected a number or 'none', got {value!r}") from None
-
-
-# option name -> TrainConfig field, for the options that shape a run (fixed on --resume)
-_SHAPING = {
-    "warmup_steps": "warmup_steps",
-    "batch_size": "batch_size",
-    "learning_rate": "learning_rate",
-    "update_every": "update_every",
-    "hidden": "hidden",
-    "feature_init": "feature_init",
-    "grad_clip": "grad_clip",
-    "buffer_size": "buffer_size",
-    "eval_interval": "eval_interval",
-    "eval_episodes": "eval_episodes",
-    "checkpoint_interval": "checkpoint_interval",
-    "observation_norm": "observation_norm",
-    "encoder_hidden": "encoder_hidden",
-    "encoder_layers": "encoder_layers",
-    "recurrent_scale": "recurrent_scale",
-    "encoder_input_scale": "encoder_input_scale",
-    "encoder_seed": "encoder_seed",
-    "stack_k": "stack_k",
-    "threads": "torch_threads",
-    "matmul_precision": "matmul_precision",
-    "learner": "learner",
-    "seed_replay": "seed_replay",
-    "fast_path": "fast_path",
-    "gamma": "gamma",
-    "exploration_noise": "exploration",
-    "exploration_std": "exploration_noise",
-}
-
-
-def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
-    """ValueError naming the options in ``given`` (option name → value) whose value differs
-    from the run's ``stored`` config: the same command line with --resume added is fine."""
-    changed: dict[str, str] = {}  # option → the run's field=value
-    for name, value in given.items():
-        field = _SHAPING.get(name, name)
-        recorded = getattr(stored, field)
-        if value != recorded:
-            changed[name] = f"{field}={recorded!r}"
-    if changed:
-        names = ", ".join("--" + name.replace("_", "-") for name in changed)
-        raise ValueError(
-            f"{names} cannot change on --resume (the run has {', '.join(changed.values())}; "
-            "only --steps, --device and --compile may change)"
-        )
-
-
 @click.command()
 @click.argument("robot", type=RobotName())
 @click.option(
@@ -212,6 +108,7 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 )
 @click.option(
     "--device-patience",
+    "device_patience_s",
     type=click.FloatRange(min=0),
     default=None,
     help="Seconds to wait for a device that went silent (reconnecting with backoff) before "
@@ -238,7 +135,9 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
     default=None,
     help="One gradient update every this many env steps [1; DQN 10].",
 )
-@click.option("--hidden", default=None, help="Actor/critic widths [256,256].")
+@click.option(
+    "--hidden", default=None, callback=hidden_sizes, help="Actor/critic widths [256,256]."
+)
 @click.option(
     "--feature-init",
     type=click.Choice(["fan-in", "per-group"]),
@@ -249,6 +148,7 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 @click.option(
     "--grad-clip",
     default=None,
+    callback=grad_clip,
     help="Max gradient norm or 'none' [r-td3, ra-td3, r-dqn: 0.1, except pendulum "
     "r-td3/ra-td3: none (docs/training.md); others none].",
 )
@@ -282,6 +182,7 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 @click.option("--stack-k", type=click.IntRange(min=1), default=None, help="stack-td3 history [4].")
 @click.option(
     "--threads",
+    "torch_threads",
     type=click.IntRange(min=1),
     default=None,
     help="torch threads [1; 2 is faster on an otherwise idle machine, far slower on a busy one].",
@@ -331,6 +232,7 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 )
 @click.option(
     "--exploration-noise",
+    "exploration",
     type=click.Choice(["gaussian", "pink", "ou"]),
     default=None,
     help="TD3/DDPG: the colour of the exploration noise: white Gaussian, pink (1/f) or "
@@ -338,6 +240,7 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 )
 @click.option(
     "--exploration-std",
+    "exploration_noise",
     type=click.FloatRange(min=0),
     default=None,
     help="TD3/DDPG: per-step std of the exploration noise, in action units [0.1].",
@@ -376,144 +279,107 @@ def _refuse_changes(stored: TrainConfig, given: dict[str, Any]) -> None:
 )
 def train(
     robot: str,
-    algo: str | None,
-    steps: int | None,
-    seed: int | None,
     run_dir: Path | None,
     resume: bool,
-    device: str | None,
     discrete: bool,
-    compile_update: bool | None,
-    device_patience: float | None,
     stop_when_solved: bool,
     tensorboard: bool,
     eval_video: bool,
     quiet: bool,
     config_file: Path | None,
     dry_run: bool,
-    **options: Any,
+    **fields: Any,
 ) -> None:
     """Train ALGO on ROBOT (its MuJoCo twin unless --device names hardware)."""
-    _need_torch()
-    from robotkit.agents.fast.compiled import UpdateCompileError
-    from robotkit.devices import DeviceError
-    from robotkit.train.config import TrainConfig
-    from robotkit.train.config_file import read_config_file
-    from robotkit.train.loop import TrainingStopped
-    from robotkit.train.loop import train as run_training
-    from robotkit.train.rundir import RunDir
-    from robotkit.video import VideoError
+    need_torch()
+    from robotkit.train.plan import plan_from_options
 
+    command = click.get_current_context().command
+    options = {param.name: param.opts[0] for param in command.params if param.name}
+    plan: RunPlan | None = None
     display = ProgressDisplay()
-
-    try:
-        options["hidden"] = _hidden(options["hidden"])
-        options["grad_clip"] = _grad_clip(options["grad_clip"])
-        given = {name: value for name, value in options.items() if value is not None}
-        if resume:
-            if run_dir is None:
-                raise ValueError("--resume needs --run-dir")
-            if config_file is not None:
-                raise ValueError("--config sets up a new run; --resume goes on with the run's own")
-            run = RunDir.open(run_dir)
-            stored = run.config
-            algo = algo or stored.algo
-            run.check_matches(robot, algo)
-            _refuse_changes(stored, {**given, **({"seed": seed} if seed is not None else {})})
-            config = dataclasses.replace(
-                stored,
-                steps=steps or stored.steps,
-                device=device or stored.device,
-                compile_update=compile_update,
-                device_patience_s=stored.device_patience_s
-                if device_patience is None
-                else device_patience,
-            )  # the loop takes RESUMABLE_FIELDS from it
-            planned = stored.resumed_with(config)
-        else:
-            from_file = read_config_file(config_file, robot) if config_file else {}
-            file_algo, file_seed = from_file.pop("algo", "r-td3"), from_file.pop("seed", 0)
-            file_device, file_compile = (
-                from_file.pop("device", None),
-                from_file.pop("compile_update", None),
-            )
-            algo, device = algo or file_algo, device or file_device
-            seed = file_seed if seed is None else seed
-            compile_update = file_compile if compile_update is None else compile_update
-            if discrete and not get_algo(algo).discrete:
-                raise ValueError(
-                    f"{algo} needs continuous actions; on the discrete env use "
-                    + " or ".join(a for a, i in ALGORITHMS.items() if i.discrete)
-                )
-            fields: dict[str, Any] = {**from_file}
-            fields.update({_SHAPING[name]: value for name, value in given.items()})
-            if steps:
-                fields["steps"] = steps
-            if device_patience is not None:
-                fields["device_patience_s"] = device_patience
-            config = TrainConfig(
-                robot=robot,
-                algo=algo,
-                seed=seed if seed is not None else 0,
-                device=device or "twin",
-                compile_update=compile_update,
-                **fields,
-            )
-            planned = config.resolved()  # a bad value is reported before anything is announced
-            if run_dir is None:
-                stamp = time.strftime("%Y%m%d-%H%M%S")
-                task = robot.replace(":", "-").replace("/", "-")
-                run_dir = Path("runs") / f"{task}-{algo}-seed{config.seed}-{stamp}"
-
+    with _one_line_errors(display, robot, lambda: plan, fields.get("algo"), run_dir):
+        plan = plan_from_options(robot, fields, run_dir, resume, config_file, discrete, options)
         if dry_run:
             if not quiet:
-                click.echo(planned.to_json(), nl=False)
+                click.echo(plan.config.to_json(), nl=False)
             return
-        callbacks = _session_callbacks(planned, run_dir, stop_when_solved, tensorboard, eval_video)
-        if not quiet:
+        callbacks = _session_callbacks(
+            plan.config, plan.run_dir, stop_when_solved, tensorboard, eval_video
+        )
+        result = _train(plan, callbacks, display, quiet)
+    _report(result)
+
+
+def _train(
+    plan: RunPlan, callbacks: list[Callback], display: ProgressDisplay, quiet: bool
+) -> TrainResult:
+    """Announce the run (unless quiet) and train it, signals stopping it as Ctrl-C does."""
+    from robotkit.train.loop import train as run_training
+
+    if not quiet:
+        config = plan.config
+        doing = "resuming" if plan.resume else "training"
+        click.echo(f"{doing} {config.robot} {config.algo} in {plan.run_dir}", err=True)
+        for warning in plan.short_run_warnings():
+            click.echo(f"warning: {warning}", err=True)
+        if config.compile_update:
             click.echo(
-                f"{'resuming' if resume else 'training'} {robot} {algo} in {run_dir}", err=True
+                "--compile: the first updates compile (20-60 s; cached for later runs)", err=True
             )
-            for warning in _short_run_warnings(planned):
-                click.echo(f"warning: {warning}", err=True)
-            if planned.compile_update:
-                click.echo(
-                    "--compile: the first updates compile (20-60 s; cached for later runs)",
-                    err=True,
-                )
-        with _stopping_signals(), library_notes(display):
-            result = run_training(
-                config,
-                run_dir,
-                resume=resume,
-                progress=None if quiet else display,
-                callbacks=callbacks,
-            )
+    with _stopping_signals(), library_notes(display):
+        return run_training(plan, progress=None if quiet else display, callbacks=callbacks)
+
+
+@contextlib.contextmanager
+def _one_line_errors(
+    display: ProgressDisplay,
+    robot: str,
+    planned: Any,
+    algo: str | None,
+    run_dir: Path | None,
+) -> Iterator[None]:
+    """Every way a run ends early as one line (and the shell's status for a signal), with
+    the command that resumes it where it can be resumed; ``planned()`` is the plan once
+    made."""
+    from robotkit.agents.fast.compiled import UpdateCompileError
+    from robotkit.devices import DeviceError
+    from robotkit.train.loop import TrainingStopped
+    from robotkit.video import VideoError
+
+    def resume_with(run: Path) -> str:
+        plan = planned()
+        named = plan.config.algo if plan is not None else algo
+        return f"resume with: robotkit train {robot} --algo {named} --run-dir {run} --resume"
+
+    try:
+        yield
     except TrainingStopped as stopped:
         display.close()
-        message = (
-            f"{stopped}; resume with: robotkit train {robot} --algo {algo} "
-            f"--run-dir {stopped.run_dir} --resume"
-        )
+        message = f"{stopped}; {resume_with(stopped.run_dir)}"
         if isinstance(stopped.__cause__, KeyboardInterrupt):
             raise _stopped(message, stopped.__cause__) from stopped
         raise click.ClickException(message) from stopped
     except KeyboardInterrupt as interrupt:  # during start-up, before the first step
         display.close()
-        kept = run_dir is not None and (run_dir / "config.json").is_file()
-        then = (
-            f"resume with: robotkit train {robot} --algo {algo} --run-dir {run_dir} --resume"
-            if kept
-            else "nothing was kept, so the same command starts the run"
-        )
+        plan = planned()
+        folder: Path | None = plan.run_dir if plan is not None else run_dir
+        then = "nothing was kept, so the same command starts the run"
+        if folder is not None and (folder / "config.json").is_file():
+            then = resume_with(folder)
         raise _stopped(f"interrupted during start-up; {then}", interrupt) from interrupt
     except (ValueError, OSError, DeviceError, UpdateCompileError, VideoError) as error:
         display.close()
         raise click.ClickException(str(error).splitlines()[0]) from error
     except ImportError as error:  # a device transport that is not installed
         display.close()
+        plan = planned()
+        device = plan.config.device if plan is not None else None
         raise click.ClickException(f"cannot open device {device!r}: {error}") from error
     display.close()
+
+
+def _report(result: TrainResult) -> None:
     if result.stopped_by is not None:
         click.echo(f"stopped by {result.stopped_by} at step {result.steps:,}", err=True)
     click.echo(
@@ -521,259 +387,3 @@ def train(
         f"{fmt_return(result.last_eval_mean)} ± {fmt_return(result.last_eval_std)}; "
         f"run dir {result.run_dir}"
     )
-
-
-@click.command()
-@click.argument(
-    "run_dirs", nargs=-1, required=True, type=click.Path(file_okay=False, path_type=Path)
-)
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=Path("curves.png"),
-    show_default=True,
-)
-@click.option("--title", default=None)
-def plot(run_dirs: tuple[Path, ...], output: Path, title: str | None) -> None:
-    """Draw the learning curves of one or more RUN_DIRS into one PNG."""
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError as error:
-        raise click.ClickException(
-            "plotting needs matplotlib: pip install 'robotkit[train]'"
-        ) from error
-    from robotkit.train.plot import plot_runs
-
-    try:
-        path = plot_runs(run_dirs, output, title)
-    except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
-    click.echo(f"wrote {path}")
-
-
-@click.command()
-@click.argument("paths", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Also write the table (Markdown) here.",
-)
-@click.option(
-    "--curves",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="Write one learning-curve PNG per task into this folder (needs matplotlib).",
-)
-def report(paths: tuple[Path, ...], output: Path | None, curves: Path | None) -> None:
-    """A table in the paper's form over the run directories in PATHS (runs, or folders of
-    runs such as a sweep's): per algorithm and task, final and best evaluation (mean ± std
-    over seeds), the top-5 seeds' best, steps until solved, mean abs(Δaction), safety trips."""
-    _need_torch()
-    from robotkit.train.report import markdown_table, plot_curves, read_curves, rows_of
-    from robotkit.train.report import stopped_short as short_of
-
-    try:
-        runs = read_curves(paths)
-        rows = rows_of(runs)
-        table = markdown_table(rows)
-        if output is not None:
-            from robotkit.atomic import atomic_write_text
-
-            atomic_write_text(output, table + "\n")
-        written = plot_curves(rows, curves) if curves is not None else []
-    except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
-    click.echo(table)
-    short = short_of(runs)
-    if short:
-        names = ", ".join(curve.describe_progress() for curve in short)
-        click.echo(f"warning: left out {len(short)} run(s) short of their steps: {names}", err=True)
-    for path in [*([output] if output else []), *written]:
-        click.echo(f"wrote {path}", err=True)
-
-
-@click.command("encoder-memory")
-@click.argument("run_dir", required=False, type=click.Path(file_okay=False, path_type=Path))
-@click.option("--robot", type=click.Choice(robot_names()), default="pendulum", show_default=True)
-@click.option("--hidden", type=click.IntRange(min=1), default=128, show_default=True)
-@click.option("--layers", type=click.IntRange(min=1), default=3, show_default=True)
-@click.option("--recurrent-scale", type=float, default=1.0, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--episode-steps", type=click.IntRange(min=10), default=500, show_default=True)
-@click.option("--max-lag", type=click.IntRange(min=1), default=100, show_default=True)
-@click.option("--threshold", type=float, default=0.01, show_default=True)
-@click.option("--device", default="twin", show_default=True)
-def encoder_memory(
-    run_dir: Path | None,
-    robot: str,
-    hidden: int,
-    layers: int,
-    recurrent_scale: float,
-    seed: int,
-    episode_steps: int,
-    max_lag: int,
-    threshold: float,
-    device: str,
-) -> None:
-    """How many steps back a frozen GRU's encoding still reflects an observation.
-
-    Uses RUN_DIR's encoder, or a fresh one from the options. Records a random-action
-    trajectory on ROBOT, perturbs one observation and measures the encoding's change k
-    steps later, relative to its peak.
-    """
-    _need_torch()
-    from robotkit.train.memory import memory_of
-
-    try:
-        report, description = memory_of(
-            run_dir,
-            robot,
-            hidden,
-            layers,
-            recurrent_scale,
-            seed,
-            episode_steps,
-            max_lag,
-            threshold,
-            device,
-        )
-    except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
-    click.echo(description)
-    click.echo(report.table(every=max(1, max_lag // 20)))
-    click.echo(report.describe())
-
-
-def _evaluate_on_devices(
-    run_dir: Path, episodes: int, checkpoint: str, seed: int | None, devices: tuple[str, ...]
-) -> None:
-    """``eval`` with several devices: each device's episodes, then the table."""
-    from robotkit.cli.scores import DeviceScore, device_table, episode_score
-    from robotkit.devices import DeviceError
-    from robotkit.train.episode_info import LastInfo
-    from robotkit.train.loop import EVAL_SEED_OFFSET, evaluate, make_env
-    from robotkit.train.rundir import RunDir
-
-    scores = []
-    try:
-        run = RunDir.open(run_dir)
-        policy = run.load_policy(checkpoint)
-        spec = get_robot(run.config.robot)
-        first_seed = run.config.seed + EVAL_SEED_OFFSET if seed is None else seed
-        for device in devices:
-            env = LastInfo(make_env(dataclasses.replace(run.config, device=device)))
-            try:
-                _, _, returns = evaluate(policy, env, episodes, first_seed)
-                ends = env.episodes()
-            finally:
-                env.close()
-            score = DeviceScore(
-                device,
-                tuple(
-                    episode_score(spec, episode_return, observation, info)
-                    for episode_return, (observation, info) in zip(returns, ends, strict=True)
-                ),
-            )
-            scores.append(score)
-            click.echo(f"{device}: mean return {score.cells()[1]} over {episodes} episodes")
-    except (ValueError, OSError, DeviceError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
-    click.echo(f"{run.config.robot} {run.config.algo}, first reset seeded {first_seed}:")
-    for line in device_table(scores):
-        click.echo(line)
-
-
-@click.command("eval")
-@click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
-@click.option(
-    "--checkpoint",
-    default="latest",
-    show_default=True,
-    help="'latest', 'best' or a step_... folder.",
-)
-@click.option("--seed", type=int, default=None, help="Seed of the first reset [the run's + 100].")
-@click.option(
-    "--device",
-    "devices",
-    multiple=True,
-    help="twin, twin://hardware, mqtt://..., serial://... [the run's device]; give several "
-    "for a row per device (mean ± std, episodes ended upright, distance).",
-)
-@click.option(
-    "--video",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Write the first episode's frames: .mp4 or .gif (pip install 'robotkit[video]'), or "
-    "a folder of PNG frames (.png or no suffix). Twin only.",
-)
-def evaluate_run(
-    run_dir: Path,
-    episodes: int,
-    checkpoint: str,
-    seed: int | None,
-    devices: tuple[str, ...],
-    video: Path | None,
-) -> None:
-    """Evaluate the policy of RUN_DIR without exploration and print each episode's return
-    (with several --device: a row per device)."""
-    _need_torch()
-    if len(devices) > 1:
-        if video is not None:
-            raise click.ClickException("--video records one device: give one --device")
-        _evaluate_on_devices(run_dir, episodes, checkpoint, seed, devices)
-        return
-    device = devices[0] if devices else None
-    from robotkit.devices import DeviceError
-    from robotkit.train.episode_info import EPISODE_FIGURES, LastInfo
-    from robotkit.train.loop import EVAL_SEED_OFFSET, evaluate, make_env
-    from robotkit.train.rundir import RunDir
-    from robotkit.video import VideoError, check_video_target, write_video
-
-    try:
-        run = RunDir.open(run_dir)
-        policy = run.load_policy(checkpoint)
-        config = run.config
-        if device is not None:
-            config = dataclasses.replace(config, device=device)
-        frames: list[Any] | None = None
-        if video is not None:
-            if not config.on_twin:
-                raise ValueError(f"--video renders the twin; {config.device} is a robot")
-            check_video_target(video)  # before the episodes, not after them
-            frames = []
-        env = LastInfo(make_env(config, render_mode="rgb_array" if video else None))
-        try:
-            first_seed = config.seed + EVAL_SEED_OFFSET if seed is None else seed
-            mean, std, returns = evaluate(policy, env, episodes, first_seed, frames)
-            figures = env.episode_figures()
-            written = None
-            if video is not None and frames:
-                written = write_video(video, frames, env.metadata["render_fps"])
-        finally:
-            env.close()
-    except (ValueError, OSError, DeviceError, VideoError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
-    for index, episode_return in enumerate(returns):
-        shown = figures[index] if index < len(figures) else {}
-        extra = "".join(
-            f"  {EPISODE_FIGURES[key][0]} {value:.2f} {EPISODE_FIGURES[key][1]}"
-            for key, value in shown.items()
-        )
-        click.echo(f"episode {index}: return {episode_return:9.2f}{extra}")
-    solved_return = get_robot(config.robot).solved_return
-    solved = solved_return is not None and mean >= solved_return
-    click.echo(
-        f"{config.robot} {config.algo}: mean return {mean:.1f} ± {std:.1f} over {episodes} "
-        f"episodes{' (solved)' if solved else ''}"
-    )
-    for key, (name, unit) in EPISODE_FIGURES.items():
-        values = [episode[key] for episode in figures if key in episode]
-        if values:
-            mean_value, spread = statistics.fmean(values), statistics.pstdev(values)
-            click.echo(f"mean {name} {mean_value:.2f} ± {spread:.2f} {unit} per episode")
-    if written is not None:
-        click.echo(f"wrote {written}")

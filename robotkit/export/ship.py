@@ -24,7 +24,7 @@ from robotkit.runtime.shipped import (
     ShippedPolicy,
     load_shipped,
 )
-from robotkit.train.loop import EVAL_SEED_OFFSET
+from robotkit.train.episodes import EVAL_SEED_OFFSET
 from robotkit.train.rundir import RunDir
 
 SCORE_EPISODES = 10

@@ -167,7 +167,7 @@ class EvalVideo(Callback):
         self._env: Any = None
 
     def on_start(self, trainer: Trainer) -> None:
-        from robotkit.train.loop import make_env
+        from robotkit.train.episodes import make_env
         from robotkit.video import check_video_target
 
         if not trainer.config.on_twin:
@@ -181,7 +181,7 @@ class EvalVideo(Callback):
         self._evaluations += 1
         if (self._evaluations - 1) % self.every:
             return None
-        from robotkit.train.loop import record_episode
+        from robotkit.train.episodes import record_episode
         from robotkit.video import write_video
 
         frames = record_episode(trainer.policy, self._env, evaluation.first_seed, self.max_steps)

@@ -23,16 +23,22 @@ import numpy as np
 import torch
 
 from robotkit.agents.encoder import GRUEncoder
-from robotkit.agents.policy import TorchPolicy, build_policy
+from robotkit.agents.policy import build_policy
 from robotkit.agents.registry import get_algo, make_agent
 from robotkit.devices import DeviceError, DeviceTimeout
-from robotkit.envs import env_id_for
-from robotkit.envs import make_env as make_robot_env
 from robotkit.robots import get_robot
 from robotkit.train.callbacks import Callback, EpisodeEnd, Evaluation, overrides_on_step
 from robotkit.train.config import TrainConfig
+from robotkit.train.episodes import (
+    EVAL_SEED_OFFSET,
+    evaluate,
+    make_env,
+    record_episode,
+    run_episode,
+)
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.link import DeviceLink
+from robotkit.train.plan import RunPlan, plan_run
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import flush_denormals, tune_allocator
@@ -41,9 +47,6 @@ log = logging.getLogger(__name__)
 
 FAULT_LOG = "faults.csv"
 """The run directory's log of device faults (``robotkit.train.link``)."""
-
-EVAL_SEED_OFFSET = 100
-"""The eval env is seeded with ``seed + 100`` at every evaluation (as Fujimoto's TD3)."""
 
 
 @dataclass(frozen=True)
@@ -106,78 +109,10 @@ class TrainingStopped(RuntimeError):  # noqa: N818 - it is not always an error
         self.step = step
 
 
-def make_env(config: TrainConfig, render_mode: str | None = None) -> gym.Env[Any, Any]:
-    """The env of ``config``: the robot's discrete env for discrete algorithms, a
-    Gymnasium task's own env for ``gym:<env id>``."""
-    discrete = get_algo(config.algo).discrete
-    return make_robot_env(config.robot, discrete, config.device, render_mode)
-
-
-def run_episode(
-    policy: TorchPolicy,
-    env: gym.Env[Any, Any],
-    seed: int | None,
-    frames: list[np.ndarray] | None = None,
-    max_steps: int | None = None,
-) -> float:
-    """The return of one episode of the deterministic policy (no exploration), its reset
-    seeded with ``seed``; each step's ``env.render()`` goes into ``frames`` if given."""
-    obs, _ = env.reset(seed=seed)
-    state = policy.initial_state(1)
-    total, done, steps = 0.0, False, 0
-    while not done:
-        with torch.inference_mode():
-            out, *state_list = policy(torch.from_numpy(obs).unsqueeze(0), *state)
-        state = tuple(state_list)
-        action: Any = int(out.argmax()) if policy.discrete else out[0].numpy()
-        obs, reward, terminated, truncated, _ = env.step(action)
-        total += float(reward)
-        steps += 1
-        if frames is not None:
-            frames.append(env.render())  # type: ignore[arg-type]
-        done = terminated or truncated or (max_steps is not None and steps >= max_steps)
-    return total
-
-
-def evaluate(
-    policy: TorchPolicy,
-    env: gym.Env[Any, Any],
-    episodes: int,
-    seed: int | None,
-    first_frames: list[np.ndarray] | None = None,
-) -> tuple[float, float, list[float]]:
-    """Mean and std of ``episodes`` returns of the deterministic policy (no exploration);
-    the first reset is seeded with ``seed``, the others continue the env's generator. The
-    first episode's rendered frames go into ``first_frames`` if given."""
-    returns = [run_episode(policy, env, seed, first_frames)]
-    returns += [run_episode(policy, env, None) for _ in range(episodes - 1)]
-    return float(np.mean(returns)), float(np.std(returns)), returns
-
-
-def record_episode(
-    policy: TorchPolicy, env: gym.Env[Any, Any], seed: int | None, max_steps: int | None = None
-) -> list[np.ndarray]:
-    """The rendered frames of one deterministic episode on ``env`` (made with
-    ``render_mode="rgb_array"``), its reset seeded with ``seed``."""
-    frames: list[np.ndarray] = []
-    run_episode(policy, env, seed, frames, max_steps)
-    return frames
-
-
 def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[TrainConfig, RunDir]:
-    """The resolved config and its run directory: a new one, or the one being resumed
-    (whose stored config wins, except ``config.RESUMABLE_FIELDS``). A resumed run that
-    stopped before its first checkpoint starts again from step 0 (see ``Trainer``)."""
-    if not resume:
-        resolved = config.resolved()
-        get_robot(resolved.robot)
-        env_id_for(resolved.robot, discrete=get_algo(resolved.algo).discrete)
-        return resolved, RunDir.create(run_dir, resolved)
-    run = RunDir.open(run_dir)
-    run.check_matches(config.robot, config.algo)
-    resolved = run.config.resumed_with(config)
-    run.write_config(resolved)
-    return resolved, run
+    """The resolved config and its run directory, opened (``robotkit.train.plan``)."""
+    plan = plan_run(config, run_dir, resume)
+    return plan.config, plan.open()
 
 
 class Trainer:
@@ -185,14 +120,22 @@ class Trainer:
 
     def __init__(
         self,
-        config: TrainConfig,
-        run_dir: Path,
+        config: TrainConfig | RunPlan,
+        run_dir: Path | None = None,
         resume: bool = False,
         progress: Callable[[Progress], None] | None = None,
         progress_interval_s: float = 1.0,
         callbacks: Sequence[Callback] = (),
     ) -> None:
-        self.config, self.run = prepare_config(config, run_dir, resume)
+        """A session of ``config`` in ``run_dir`` (planned here), or of a ``RunPlan``
+        (``robotkit.train.plan``; then ``run_dir`` and ``resume`` are the plan's)."""
+        if isinstance(config, RunPlan):
+            plan = config
+        else:
+            assert run_dir is not None, "a TrainConfig needs its run_dir"
+            plan = plan_run(config, run_dir, resume)
+        resume = plan.resume
+        self.config, self.run = plan.config, plan.open()
         self.created = not resume
         with self._discarded_if_it_fails():  # Ctrl-C or an error during set-up
             self._set_up(resume, progress, progress_interval_s, callbacks)
@@ -635,13 +578,30 @@ class Trainer:
 
 
 def train(
-    config: TrainConfig,
-    run_dir: Path,
+    config: TrainConfig | RunPlan,
+    run_dir: Path | None = None,
     resume: bool = False,
     progress: Callable[[Progress], None] | None = None,
     callbacks: Sequence[Callback] = (),
 ) -> TrainResult:
-    """Train ``config`` into ``run_dir`` (or continue it with ``resume``); see ``Trainer``
-    and, for ``callbacks``, ``robotkit.train.callbacks``."""
+    """Train ``config`` into ``run_dir`` (or continue it with ``resume``), or the run a
+    ``RunPlan`` planned; see ``Trainer`` and, for ``callbacks``, ``robotkit.train.callbacks``."""
     trainer = Trainer(config, run_dir, resume=resume, progress=progress, callbacks=callbacks)
     return trainer.run_training()
+
+
+__all__ = [
+    "EVAL_SEED_OFFSET",
+    "Progress",
+    "TrainResult",
+    "Trainer",
+    "TrainingStopped",
+    "evaluate",
+    "make_agent",
+    "make_env",
+    "plan_run",
+    "prepare_config",
+    "record_episode",
+    "run_episode",
+    "train",
+]  # the episode helpers live in robotkit.train.episodes; they stay importable from here
