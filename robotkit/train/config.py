@@ -115,6 +115,22 @@ as recorded."""
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 
+POSITIVE_FIELDS = (
+    "steps",
+    "batch_size",
+    "buffer_size",
+    "eval_interval",
+    "eval_episodes",
+    "checkpoint_interval",
+    "encoder_hidden",
+    "encoder_layers",
+    "stack_k",
+    "policy_delay",
+    "update_every",
+    "torch_threads",
+)
+"""Count fields that must be at least 1 (None: resolved later)."""
+
 
 def warn_emulated_bfloat16() -> None:
     """Warn that bfloat16 was asked for on a CPU that emulates it."""
@@ -332,66 +348,14 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise a one-line ValueError for a value no run can use."""
         get_algo(self.algo)
-        positive = {
-            "steps": self.steps,
-            "batch_size": self.batch_size,
-            "buffer_size": self.buffer_size,
-            "eval_interval": self.eval_interval,
-            "eval_episodes": self.eval_episodes,
-            "checkpoint_interval": self.checkpoint_interval,
-            "encoder_hidden": self.encoder_hidden,
-            "encoder_layers": self.encoder_layers,
-            "stack_k": self.stack_k,
-            "policy_delay": self.policy_delay,
-            "update_every": self.update_every,
-            "torch_threads": self.torch_threads,
-        }
-        for name, value in positive.items():
+        for name in POSITIVE_FIELDS:
+            value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"{name.replace('_', '-')} must be at least 1, got {value}")
         if self.warmup_steps is not None and self.warmup_steps < 0:
             raise ValueError(f"warmup-steps must be >= 0, got {self.warmup_steps}")
-        if self.feature_init is not None and self.feature_init not in FEATURE_INITS:
-            raise ValueError(
-                f"feature-init must be one of {', '.join(FEATURE_INITS)}, got {self.feature_init!r}"
-            )
-        if self.task.is_gym and self.device != TWIN:
-            raise ValueError(f"{self.robot} is a Gymnasium task: it has no --device")
-        if self.observation_norm in ("bounds", "typical"):
-            spec = get_robot(self.robot)
-            bounds = np.concatenate([spec.observation_low, spec.observation_high])
-            if not np.all(np.isfinite(bounds)):
-                raise ValueError(
-                    f"{self.robot}'s observation bounds are not all finite; use "
-                    "--observation-norm none"
-                )
-        if self.observation_norm is not None and self.observation_norm not in OBSERVATION_NORMS:
-            raise ValueError(
-                f"observation-norm must be one of {', '.join(OBSERVATION_NORMS)}, "
-                f"got {self.observation_norm!r}"
-            )
-        if self.matmul_precision not in MATMUL_PRECISIONS:
-            raise ValueError(
-                f"matmul-precision must be one of {', '.join(MATMUL_PRECISIONS)}, "
-                f"got {self.matmul_precision!r}"
-            )
-        if not self.fast_path and (self.compile_update or self.matmul_precision == "bfloat16"):
-            raise ValueError(
-                "--fast-path off trains the float32 eager reference: drop --compile and "
-                "--matmul-precision bfloat16"
-            )
-        td3_only = {
-            f"matmul-precision {self.matmul_precision}": self.matmul_precision
-            not in ("float32", "auto"),
-            "--compile": self.compile_update,
-            "--fast-path off": not self.fast_path,
-        }
-        for option, chosen in td3_only.items():
-            if chosen and get_algo(self.algo).family != "td3":
-                raise ValueError(
-                    f"{option} is implemented for the TD3 family "
-                    f"(td3, r-td3, ra-td3, stack-td3), not {self.algo}"
-                )
+        self._check_inputs()
+        self._check_fast_path()
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")
         if self.grad_clip is not None and self.grad_clip < 0:
@@ -414,6 +378,53 @@ class TrainConfig:
             raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {self.learner!r}")
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
+
+    def _check_inputs(self) -> None:
+        """The first layers' init, the task's device and the observations' scaling."""
+        if self.feature_init is not None and self.feature_init not in FEATURE_INITS:
+            raise ValueError(
+                f"feature-init must be one of {', '.join(FEATURE_INITS)}, got {self.feature_init!r}"
+            )
+        if self.task.is_gym and self.device != TWIN:
+            raise ValueError(f"{self.robot} is a Gymnasium task: it has no --device")
+        if self.observation_norm in ("bounds", "typical"):
+            spec = get_robot(self.robot)
+            bounds = np.concatenate([spec.observation_low, spec.observation_high])
+            if not np.all(np.isfinite(bounds)):
+                raise ValueError(
+                    f"{self.robot}'s observation bounds are not all finite; use "
+                    "--observation-norm none"
+                )
+        if self.observation_norm is not None and self.observation_norm not in OBSERVATION_NORMS:
+            raise ValueError(
+                f"observation-norm must be one of {', '.join(OBSERVATION_NORMS)}, "
+                f"got {self.observation_norm!r}"
+            )
+
+    def _check_fast_path(self) -> None:
+        """The options only the TD3 family's fast update has."""
+        if self.matmul_precision not in MATMUL_PRECISIONS:
+            raise ValueError(
+                f"matmul-precision must be one of {', '.join(MATMUL_PRECISIONS)}, "
+                f"got {self.matmul_precision!r}"
+            )
+        if not self.fast_path and (self.compile_update or self.matmul_precision == "bfloat16"):
+            raise ValueError(
+                "--fast-path off trains the float32 eager reference: drop --compile and "
+                "--matmul-precision bfloat16"
+            )
+        td3_only = {
+            f"matmul-precision {self.matmul_precision}": self.matmul_precision
+            not in ("float32", "auto"),
+            "--compile": self.compile_update,
+            "--fast-path off": not self.fast_path,
+        }
+        for option, chosen in td3_only.items():
+            if chosen and get_algo(self.algo).family != "td3":
+                raise ValueError(
+                    f"{option} is implemented for the TD3 family "
+                    f"(td3, r-td3, ra-td3, stack-td3), not {self.algo}"
+                )
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True) + "\n"

@@ -36,6 +36,7 @@ from robotkit.train.episodes import (
     record_episode,
     run_episode,
 )
+from robotkit.train.handlers import Checkpoints, Evaluations, Progress, ProgressReport
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.link import DeviceLink
 from robotkit.train.plan import RunPlan, plan_run
@@ -47,18 +48,6 @@ log = logging.getLogger(__name__)
 
 FAULT_LOG = "faults.csv"
 """The run directory's log of device faults (``robotkit.train.link``)."""
-
-
-@dataclass(frozen=True)
-class Progress:
-    """What the progress line shows."""
-
-    step: int
-    total: int
-    last_return: float
-    last_eval: float
-    steps_per_s: float
-    """Over the time since the previous report, not the session's average."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +104,76 @@ def prepare_config(config: TrainConfig, run_dir: Path, resume: bool) -> tuple[Tr
     return plan.config, plan.open()
 
 
+class Collector:
+    """The acting side of a session: actions (random in the warm-up, then the agent's
+    exploration), the features the loop encodes and stores, the episode's tally.
+
+    It encodes in numpy (``NumpyStepper``: the same features as the policy's torch encoder
+    up to float32 rounding, at a third of the per-step cost)."""
+
+    def __init__(self, trainer: Trainer, link: DeviceLink) -> None:
+        self.trainer = trainer
+        self.link = link
+        policy = trainer.policy
+        self.stepper = policy.encoder.numpy_stepper()
+        self.obs_mean, self.obs_std = policy.obs_mean.numpy(), policy.obs_std.numpy()
+        self.discrete = trainer.info.discrete
+        self.command_deltas = np.array([a.command_delta for a in trainer.robot.discrete_actions])
+        self.to_env = trainer._env_action_map()
+        learner = trainer.learner
+        self.replay_lock: Any = (
+            learner.replay_lock if learner is not None else contextlib.nullcontext()
+        )
+        self.agent_lock: Any = (
+            learner.agent_lock if learner is not None else contextlib.nullcontext()
+        )
+        self.tally = EpisodeTally()
+        self.feature = np.zeros(0, dtype=np.float32)
+        """The encoded current observation (what the agent acts on and replay stores)."""
+        self.state: tuple[np.ndarray, ...] = ()
+        """The encoder's state; both are set by :meth:`start_episode`."""
+
+    def _encode(self, observation: np.ndarray, state: tuple[np.ndarray, ...]) -> Any:
+        return self.stepper.step((observation - self.obs_mean) / self.obs_std, state)
+
+    def start_episode(self, seed: int | None = None, first: np.ndarray | None = None) -> None:
+        """A new episode from ``first`` (where a reconnect left the device) or a reset."""
+        trainer = self.trainer
+        if first is None:
+            first = trainer._reset(self.link, seed, trainer.run_time())
+        trainer.agent.start_episode()
+        self.feature, self.state = self._encode(first, self.stepper.initial_state())
+        with self.replay_lock:
+            trainer.replay.start_episode(self.feature)
+        self.tally.restart()
+
+    def act(self, explore: bool) -> Any:
+        """The action at the current feature: the agent's exploration, or a random one."""
+        trainer = self.trainer
+        action: Any
+        if explore:
+            action = trainer.agent.explore(
+                torch.from_numpy(self.feature).unsqueeze(0), trainer.step
+            )
+        elif self.discrete:
+            action = int(trainer.rng.integers(trainer.policy.action_dim))
+        else:
+            low_high = trainer.rng.uniform(-1.0, 1.0, trainer.robot.action_dim)
+            action = low_high.astype(np.float32)
+        if not self.discrete:
+            self.state = self.stepper.observe_action(self.state, action)
+        return action
+
+    def store(
+        self, action: Any, observation: np.ndarray, reward: float, terminated: bool, end: bool
+    ) -> None:
+        """Encode ``observation`` and store the transition that led to it."""
+        self.feature, self.state = self._encode(observation, self.state)
+        with self.replay_lock:
+            self.trainer.replay.add(action, reward, terminated, self.feature, end)
+        self.tally.add(reward, self.command_deltas[action] if self.discrete else action)
+
+
 class Trainer:
     """One training session of a run directory (new or resumed)."""
 
@@ -152,6 +211,8 @@ class Trainer:
         self._clock: tuple[float, float] | None = None
         """(elapsed seconds before this session, its start on perf_counter) while training."""
         self.learner: BackgroundLearner | None = None
+        self._handlers: tuple[Callback, ...] = ()
+        """The trainer's own handlers (``robotkit.train.handlers``), set up per session."""
         c = self.config
         checkpoint = self.run.intact_checkpoint() if resume else None
         if resume and checkpoint is None:
@@ -275,8 +336,7 @@ class Trainer:
         """Write a checkpoint of the current step (atomic; see ``RunDir``)."""
         if self.learner is not None:
             self.learner.drain()  # the agent's state is then that of the owed updates done
-        if self._clock is not None:
-            self.elapsed_s = self._clock[0] + time.perf_counter() - self._clock[1]
+        self.elapsed_s = self.run_time()
         state = {
             "step": self.step,
             "episode": self.episode,
@@ -296,24 +356,29 @@ class Trainer:
 
     def run_training(self) -> TrainResult:
         c = self.config
-        twin = c.on_twin
+        self._evaluations = Evaluations()
+        progress = (
+            ()
+            if self.progress is None
+            else (ProgressReport(self.progress, self.progress_interval_s),)
+        )
+        self._handlers = (self._evaluations, Checkpoints(), *progress)
         with self._discarded_if_it_fails():  # a device that cannot be opened, a bad callback
             link = DeviceLink(lambda: make_env(c), c.device_patience_s, self.run.path / FAULT_LOG)
+            self.link = link
             try:
-                for callback in self.callbacks:
+                for callback in (*self.callbacks, *self._handlers):
                     callback.on_start(self)
             except BaseException:
                 link.close()
                 self._end_callbacks(self._result())
                 raise
-        self.link = link
-        eval_env = make_env(c) if twin else None
         if c.learner_thread():
             assert c.batch_size is not None
             learner_rng = np.random.default_rng(self.rng.integers(2**63))
             self.learner = BackgroundLearner(self.agent, self.replay, c.batch_size, learner_rng)
         try:
-            self._loop(link, eval_env)
+            self._loop(link)
             if self.learner is not None:
                 self.learner.drain()
             stopped_early = self.stopped_by is not None and self.step < c.steps
@@ -343,8 +408,6 @@ class Trainer:
                 self.learner.close()
                 self.learner = None
             link.close()
-            if eval_env is not None:
-                eval_env.close()
             self._end_callbacks(self._result())  # also after a stop by a signal or the device
         return self._result()
 
@@ -360,7 +423,7 @@ class Trainer:
         )
 
     def _end_callbacks(self, result: TrainResult) -> None:
-        for callback in self.callbacks:
+        for callback in (*self.callbacks, *self._handlers):
             callback.on_end(self, result)
 
     def _stop_if(self, answer: bool | None, callback: Callback) -> None:
@@ -368,146 +431,80 @@ class Trainer:
         if answer is False and self.stopped_by is None:
             self.stopped_by = type(callback).__name__
 
-    def _loop(self, link: DeviceLink, eval_env: gym.Env[Any, Any] | None) -> None:
-        """Steps until ``config.steps``; ``eval_env`` is the twin's separate evaluation env
-        (a robot, None, evaluates between episodes on ``link.env``)."""
+    def run_time(self, now: float | None = None) -> float:
+        """Seconds the run has trained by ``now`` (``perf_counter``; default: now), its
+        earlier sessions included."""
+        if self._clock is None:
+            return self.elapsed_s
+        return self._clock[0] + (time.perf_counter() if now is None else now) - self._clock[1]
+
+    def _loop(self, link: DeviceLink) -> None:
+        """Steps until ``config.steps``: act, step the device, store the transition, update;
+        the handlers (``robotkit.train.handlers``) and callbacks do the rest after each step."""
+        c = self.config
+        assert c.warmup_steps is not None
+        collector = Collector(self, link)
+        step_handlers = [h for h in (*self._handlers, *self.callbacks) if overrides_on_step(h)]
+        self._clock = (self.elapsed_s, time.perf_counter())
+        # the first session's first reset is seeded with ``seed``, a resumed session's with
+        # ``seed + step``; later resets continue the env's own generator
+        collector.start_episode(seed=c.seed + self.step if self.resumes else c.seed)
+        while self.step < c.steps:
+            action = collector.act(explore=self.step >= c.warmup_steps)
+            try:
+                observation, reward, terminated, truncated, info = link.env.step(
+                    collector.to_env(action)
+                )
+            except DeviceTimeout as fault:  # the episode so far stays in replay, as it is
+                reconnected, _ = link.ride_through(fault, self.step, self.run_time())
+                collector.start_episode(first=reconnected)
+                continue
+            episode_end = bool(terminated or truncated)
+            collector.store(action, observation, float(reward), bool(terminated), episode_end)
+            self.step += 1
+            self._update()
+            if episode_end:
+                self._end_episode(collector, info)
+            for handler in step_handlers:
+                self._stop_if(handler.on_step(self), handler)
+            if self.stopped_by is not None:
+                break
+        self.elapsed_s = self.run_time()
+        self._clock = None
+
+    def _update(self) -> None:
+        """The gradient update due at this step, if one is (owed to the learner thread)."""
         c = self.config
         assert c.warmup_steps is not None and c.batch_size is not None
         assert c.update_every is not None
-        policy, encoder, agent, replay, rng = (
-            self.policy,
-            self.policy.encoder,
-            self.agent,
-            self.replay,
-            self.rng,
+        if self.step < max(c.warmup_steps, c.batch_size) or self.step % c.update_every:
+            return
+        if self.learner is not None:
+            self.learner.owe(self.step)
+        else:
+            self.agent.update(self.replay.sample(c.batch_size, self.rng), self.step)
+
+    def _end_episode(self, collector: Collector, info: dict[str, Any]) -> None:
+        """Record the finished episode, evaluate on a robot if due, and start the next."""
+        tally = collector.tally
+        now = time.perf_counter()
+        self.episode += 1
+        self.last_return = tally.total
+        with collector.agent_lock:
+            losses = self.agent.pop_losses()
+        finished = EpisodeEnd(
+            step=self.step,
+            episode=self.episode,
+            episode_return=tally.total,
+            length=tally.length,
+            steps_per_s=tally.length / max(now - tally.started_s, 1e-9),
+            safety_trips=int(info.get("episode_safety_trips", 0)),
+            mean_abs_delta_action=tally.delta_sum / max(tally.length - 1, 1),
+            losses=losses,
         )
-        discrete = self.info.discrete
-        command_deltas = np.array([a.command_delta for a in self.robot.discrete_actions])
-        action_dim = self.robot.action_dim
-        to_env = self._env_action_map()
-        learning_starts = max(c.warmup_steps, c.batch_size)
-
-        # the loop encodes in numpy (NumpyStepper: the same features as the policy's torch
-        # encoder up to float32 rounding, at a third of the per-step cost)
-        stepper = encoder.numpy_stepper()
-        obs_mean, obs_std = policy.obs_mean.numpy(), policy.obs_std.numpy()
-
-        def encode(observation: np.ndarray, state: tuple[np.ndarray, ...]) -> Any:
-            return stepper.step((observation - obs_mean) / obs_std, state)
-
-        def start_episode(
-            first: np.ndarray | None = None,
-        ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-            """A new episode from ``first`` (where a reconnect left the device) or a reset."""
-            # the first session's first reset is seeded with ``seed``; a resumed session's with
-            # ``seed + step``; later resets continue the env's own generator
-            seed = None
-            if not started[0]:
-                seed = c.seed + self.step if self.resumes else c.seed
-                started[0] = True
-            if first is None:
-                first = self._reset(link, seed, run_time())
-            agent.start_episode()
-            feature, state = encode(first, stepper.initial_state())
-            with replay_lock:
-                replay.start_episode(feature)
-            tally.restart()
-            return feature, state
-
-        def run_time() -> float:
-            return elapsed_base + time.perf_counter() - session_start
-
-        learner = self.learner
-        replay_lock = learner.replay_lock if learner is not None else contextlib.nullcontext()
-        agent_lock = learner.agent_lock if learner is not None else contextlib.nullcontext()
-        started = [False]
-        eval_due = False
-        tally = EpisodeTally()
-        session_start = time.perf_counter()
-        elapsed_base = self.elapsed_s
-        feature, state = start_episode()
-        last_progress, last_progress_step = session_start, self.step
-        step_callbacks = [cb for cb in self.callbacks if overrides_on_step(cb)]
-        self._clock = (elapsed_base, session_start)
-
-        while self.step < c.steps:
-            # act: random during warm-up, then the agent's exploration
-            if self.step < c.warmup_steps:
-                action: Any = (
-                    int(rng.integers(self.policy.action_dim))
-                    if discrete
-                    else rng.uniform(-1.0, 1.0, action_dim).astype(np.float32)
-                )
-            else:
-                action = agent.explore(torch.from_numpy(feature).unsqueeze(0), self.step)
-            if not discrete:
-                state = stepper.observe_action(state, action)
-
-            try:
-                observation, reward, terminated, truncated, info = link.env.step(to_env(action))
-            except DeviceTimeout as fault:  # the episode so far stays in replay, as it is
-                reconnected, _ = link.ride_through(fault, self.step, run_time())
-                feature, state = start_episode(reconnected)
-                continue
-            feature, state = encode(observation, state)
-            episode_end = terminated or truncated
-            with replay_lock:
-                replay.add(action, float(reward), terminated, feature, episode_end)
-            self.step += 1
-
-            tally.add(float(reward), command_deltas[action] if discrete else action)
-
-            if self.step >= learning_starts and self.step % c.update_every == 0:
-                if learner is not None:
-                    learner.owe(self.step)
-                else:
-                    agent.update(replay.sample(c.batch_size, rng), self.step)
-
-            if episode_end:
-                now = time.perf_counter()
-                self.episode += 1
-                self.last_return = tally.total
-                with agent_lock:
-                    losses = agent.pop_losses()
-                finished = EpisodeEnd(
-                    step=self.step,
-                    episode=self.episode,
-                    episode_return=tally.total,
-                    length=tally.length,
-                    steps_per_s=tally.length / max(now - tally.started_s, 1e-9),
-                    safety_trips=int(info.get("episode_safety_trips", 0)),
-                    mean_abs_delta_action=tally.delta_sum / max(tally.length - 1, 1),
-                    losses=losses,
-                )
-                self._record_episode(finished, elapsed_base + now - session_start)
-                first = None
-                if eval_due:  # hardware: evaluate between episodes, on the same robot
-                    first = self._evaluate_on_robot(link, run_time())
-                    eval_due = False
-                feature, state = start_episode(first)
-
-            if self.step % c.eval_interval == 0:
-                if eval_env is not None:
-                    self._evaluate(eval_env, run_time())
-                else:
-                    eval_due = True
-            if self.step % c.checkpoint_interval == 0 or self.step == c.steps:
-                self.save_checkpoint()
-
-            if self.progress is not None and self.step % 50 == 0:
-                now = time.perf_counter()
-                if now - last_progress >= self.progress_interval_s or self.step == c.steps:
-                    rate = (self.step - last_progress_step) / max(now - last_progress, 1e-9)
-                    last_progress, last_progress_step = now, self.step
-                    self.progress(
-                        Progress(self.step, c.steps, self.last_return, self.last_eval[0], rate)
-                    )
-            for callback in step_callbacks:
-                self._stop_if(callback.on_step(self), callback)
-            if self.stopped_by is not None:
-                break
-        self.elapsed_s = elapsed_base + time.perf_counter() - session_start
-        self._clock = None
+        self._record_episode(finished, self.run_time(now))
+        # a robot has one body: a due evaluation runs here, between two episodes
+        collector.start_episode(first=self._evaluations.between_episodes(self))
 
     def _reset(self, link: DeviceLink, seed: int | None, run_time_s: float) -> np.ndarray:
         """The first observation of an episode on ``link``'s device (reopened if silent)."""
