@@ -17,8 +17,8 @@ from click.testing import CliRunner  # noqa: E402
 
 from robotkit.agents.fast import compiled as compiled_module  # noqa: E402
 from robotkit.agents.fast.compiled import CompileProbe  # noqa: E402
+from robotkit.agents.fast.td3 import TD3  # noqa: E402
 from robotkit.agents.policy import build_policy  # noqa: E402
-from robotkit.agents.td3 import TD3  # noqa: E402
 from robotkit.cli import main  # noqa: E402
 from robotkit.train.config import TrainConfig  # noqa: E402
 from robotkit.train.loop import make_agent  # noqa: E402

@@ -12,10 +12,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from _td3_layout import from_td3  # noqa: E402
+
 from robotkit.agents.fast.adam import AdamSettings  # noqa: E402
+from robotkit.agents.fast.layout import stacked_to_linear  # noqa: E402
+from robotkit.agents.fast.td3 import TD3  # noqa: E402
 from robotkit.agents.policy import build_policy  # noqa: E402
-from robotkit.agents.reference import ReferenceTD3, from_td3, stacked_to_linear  # noqa: E402
-from robotkit.agents.td3 import TD3  # noqa: E402
+from robotkit.agents.td3 import ReferenceTD3  # noqa: E402
 from robotkit.train.config import TrainConfig  # noqa: E402
 from robotkit.train.loop import make_agent  # noqa: E402
 from robotkit.train.replay import Batch  # noqa: E402
@@ -206,7 +209,7 @@ def test_reference_and_fast_td3_are_the_same_arithmetic_in_float64(algo: str) ->
 def test_fast_path_off_trains_the_reference_from_the_same_weights() -> None:
     """``--fast-path off``: the same seed gives the reference agent the fast path's starting
     weights, and in float64 the two train identically (target smoothing noise and all)."""
-    from robotkit.agents.reference import ReferenceTD3Agent
+    from robotkit.agents.td3 import ReferenceTD3Agent
 
     previous = torch.get_default_dtype()
     torch.set_default_dtype(torch.float64)

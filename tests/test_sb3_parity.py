@@ -22,8 +22,8 @@ sb3 = pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.type_aliases import ReplayBufferSamples  # noqa: E402
 
 from robotkit.agents.batch import Batch  # noqa: E402
+from robotkit.agents.fast.layout import stacked_to_linear  # noqa: E402
 from robotkit.agents.policy import build_policy, observation_normalisation  # noqa: E402
-from robotkit.agents.reference import stacked_to_linear  # noqa: E402
 from robotkit.agents.registry import make_agent  # noqa: E402
 from robotkit.robots import get_robot  # noqa: E402
 from robotkit.train.config import TrainConfig  # noqa: E402

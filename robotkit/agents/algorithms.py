@@ -48,9 +48,16 @@ def get_algo(name: str) -> AlgoInfo:
 
 
 AGENT_CLASSES = {
-    "td3": "robotkit.agents.td3:TD3",
+    "td3": "robotkit.agents.td3:ReferenceTD3Agent",
     "ddpg": "robotkit.agents.ddpg:DDPG",
     "sac": "robotkit.agents.sac:SAC",
     "dqn": "robotkit.agents.dqn:DQN",
 }
-"""Update rule of each family, as ``module:class`` (imported on use: they need torch)."""
+"""Update rule of each family in plain autograd, as ``module:class`` (imported on use: they
+need torch)."""
+
+FAST_AGENT_CLASSES = {
+    "td3": "robotkit.agents.fast.td3:TD3",
+}
+"""The families with a fast path (``--fast-path on``, the default): the same update with
+hand-written, fused kernels, checked against the plain one."""

@@ -13,23 +13,12 @@ from torch import Tensor, nn
 
 from robotkit.agents.batch import Batch
 from robotkit.agents.exploration import NoiseProcess, make_noise
+from robotkit.agents.fast.foreach import hard_update, polyak_update
 from robotkit.agents.policy import TorchPolicy
 from robotkit.agents.settings import AgentSettings
 from robotkit.robots import get_robot
 
 ModuleT = TypeVar("ModuleT", bound=nn.Module)
-
-
-def polyak_update(params: Sequence[Tensor], target_params: Sequence[Tensor], tau: float) -> None:
-    """target ← (1 - τ)·target + τ·online, for every pair, in one fused call."""
-    with torch.no_grad():
-        torch._foreach_lerp_(list(target_params), list(params), tau)
-
-
-def hard_update(params: Sequence[Tensor], target_params: Sequence[Tensor]) -> None:
-    """target ← online."""
-    with torch.no_grad():
-        torch._foreach_copy_(list(target_params), list(params))
 
 
 def adam(params: Iterable[Tensor], lr: float) -> torch.optim.Adam:
@@ -159,3 +148,14 @@ def noisy_action(
     action = actor(feature.numpy()[0])
     clipped: np.ndarray = np.clip(action + noise.sample(), -1.0, 1.0)
     return clipped
+
+
+__all__ = [
+    "Agent",
+    "adam",
+    "exploration_for",
+    "frozen_copy",
+    "hard_update",
+    "noisy_action",
+    "polyak_update",
+]  # polyak_update and hard_update live in robotkit.agents.fast.foreach

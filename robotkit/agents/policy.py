@@ -116,7 +116,7 @@ class TorchPolicy(nn.Module):
             "state_names": json.dumps(list(self.state_names)),
             "encoder_hash": self.encoder_hash,
             "robotkit_version": __version__,
-            "torch_version": torch.__version__,
+            "torch_version": torch.version.__version__,
             "run_dir": self.run_name,
         }
 

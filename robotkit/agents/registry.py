@@ -6,7 +6,13 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from robotkit.agents.algorithms import AGENT_CLASSES, ALGORITHMS, AlgoInfo, get_algo
+from robotkit.agents.algorithms import (
+    AGENT_CLASSES,
+    ALGORITHMS,
+    FAST_AGENT_CLASSES,
+    AlgoInfo,
+    get_algo,
+)
 
 if TYPE_CHECKING:  # the registry imports without torch; the agents come in on use
     import numpy as np
@@ -15,22 +21,28 @@ if TYPE_CHECKING:  # the registry imports without torch; the agents come in on u
     from robotkit.agents.policy import TorchPolicy
     from robotkit.agents.settings import AgentSettings
 
-__all__ = ["AGENT_CLASSES", "ALGORITHMS", "AlgoInfo", "agent_class", "get_algo", "make_agent"]
+__all__ = [
+    "AGENT_CLASSES",
+    "ALGORITHMS",
+    "FAST_AGENT_CLASSES",
+    "AlgoInfo",
+    "agent_class",
+    "get_algo",
+    "make_agent",
+]
 
 
-def agent_class(family: str) -> Any:
-    """The update rule class of ``family``."""
-    module, name = AGENT_CLASSES[family].split(":")
+def agent_class(family: str, fast_path: bool = True) -> Any:
+    """The update rule class of ``family``: its fast path where it has one and
+    ``fast_path`` is on, else the plain autograd one."""
+    table = FAST_AGENT_CLASSES if fast_path and family in FAST_AGENT_CLASSES else AGENT_CLASSES
+    module, name = table[family].split(":")
     return getattr(importlib.import_module(module), name)
 
 
 def make_agent(config: AgentSettings, policy: TorchPolicy, rng: np.random.Generator) -> Agent:
-    """The update rule of ``config.algo`` around ``policy``'s actor (the TD3 family's
-    autograd reference where ``config.fast_path`` is off)."""
+    """The update rule of ``config.algo`` around ``policy``'s actor (``config.fast_path``
+    chooses the TD3 family's fused kernels or its autograd update)."""
     family = get_algo(config.algo).family
-    if family == "td3" and not config.fast_path:
-        from robotkit.agents.reference import ReferenceTD3Agent
-
-        return ReferenceTD3Agent(config, policy, rng)
-    agent: Agent = agent_class(family)(config, policy, rng)
+    agent: Agent = agent_class(family, config.fast_path)(config, policy, rng)
     return agent
