@@ -384,7 +384,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     duration_s = args.minutes * 60
     settings = plan(args.minutes, args.steps)
-    events = schedule(duration_s, args.seed)
+    events = [] if args.no_faults else schedule(duration_s, args.seed)
     broker_port, proxy_port = free_port(), free_port()
     url = f"mqtt://127.0.0.1:{proxy_port}/{ROBOT_ID}"
     # the trainer asks the board (CONFIGURE, again after every reconnect) to stream this often
@@ -780,6 +780,11 @@ def main() -> None:
         choices=("after", "during", "none"),
         default="after",
         help="the in-process twin run of the same steps: after the soak, or beside it (nice 19)",
+    )
+    parser.add_argument(
+        "--no-faults",
+        action="store_true",
+        help="the same link and plan without a fault: the baseline a soak's curve is held to",
     )
     parser.add_argument("--twin-timeout-s", type=float, default=1800.0)
     parser.add_argument("--json", type=Path, default=None, help="also write the summary here")
