@@ -42,15 +42,15 @@ class Evaluations(Callback):
     seeded env of its own; on a robot, which has no second body, between two episodes
     (:meth:`between_episodes`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, open_env: Callable[[], gym.Env[Any, Any]]) -> None:
+        self.open_env = open_env
+        """Opens the twin's evaluation env (the trainer's ``make_env`` of its config)."""
         self.env: gym.Env[Any, Any] | None = None
         self.due = False
 
     def on_start(self, trainer: Trainer) -> None:
         if trainer.config.on_twin:
-            from robotkit.train.episodes import make_env
-
-            self.env = make_env(trainer.config)
+            self.env = self.open_env()
 
     def on_step(self, trainer: Trainer) -> bool | None:
         if trainer.step % trainer.config.eval_interval == 0:

@@ -356,7 +356,7 @@ class Trainer:
 
     def run_training(self) -> TrainResult:
         c = self.config
-        self._evaluations = Evaluations()
+        self._evaluations = Evaluations(lambda: make_env(c))
         progress = (
             ()
             if self.progress is None
