@@ -15,6 +15,7 @@ torch = pytest.importorskip("torch")
 
 from click.testing import CliRunner  # noqa: E402
 
+from robotkit.agents.exploration import make_noise  # noqa: E402
 from robotkit.agents.fast import compiled as compiled_module  # noqa: E402
 from robotkit.agents.fast.compiled import CompileProbe  # noqa: E402
 from robotkit.agents.fast.td3 import TD3  # noqa: E402
@@ -90,7 +91,8 @@ def test_the_compiled_update_equals_the_eager_one(algo: str, precision: str) -> 
     assert float(compiled.tensors.actor_adam.step) == 3.0
     # the compiled graph updated the actor where acting reads it (in place)
     feature = batches[0].features[:1]
-    compiled.config = dataclasses.replace(compiled.config, exploration_noise=0.0)
+    # noise of std 0: explore is then the actor itself (the agent drew its noise at build)
+    compiled.exploration = make_noise("gaussian", 0.0, 1, np.random.default_rng(0), 500)
     np.testing.assert_allclose(
         compiled.explore(feature, 0), compiled.actor(feature)[0].detach().numpy(), atol=1e-6
     )

@@ -14,6 +14,7 @@ torch = pytest.importorskip("torch")
 
 from _td3_layout import from_td3  # noqa: E402
 
+from robotkit.agents.exploration import make_noise  # noqa: E402
 from robotkit.agents.fast.adam import AdamSettings  # noqa: E402
 from robotkit.agents.fast.layout import stacked_to_linear  # noqa: E402
 from robotkit.agents.fast.td3 import TD3  # noqa: E402
@@ -229,7 +230,8 @@ def test_fast_path_off_trains_the_reference_from_the_same_weights() -> None:
             fast.pop_losses()["critic_loss"], rel=1e-12
         )
         feature = torch.zeros(1, feature_dim)
-        slow.config = dataclasses.replace(slow.config, exploration_noise=0.0)
+        # noise of std 0: explore is then the actor itself (the agent drew its noise at build)
+        slow.exploration = make_noise("gaussian", 0.0, 1, np.random.default_rng(0), 500)
         np.testing.assert_allclose(
             slow.explore(feature, 0), fast.actor(feature)[0].detach().numpy(), atol=1e-12
         )
