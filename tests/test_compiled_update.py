@@ -280,3 +280,26 @@ def test_compile_auto_without_a_compiler_warns_and_trains_eagerly(tmp_path: Path
     assert "--compile auto: --compile: torch.compile could not compile" in warning
     assert warning.endswith("the updates run eagerly")
     assert lines[-1] == "compiled: False updates: 6"  # the failed update ran eagerly
+
+
+def test_a_stop_signal_is_held_until_the_compile_is_done() -> None:
+    """Ctrl-C or ``kill`` while torch.compile compiles must stop the run after the compile:
+    raised inside the compiler, the KeyboardInterrupt was swallowed there and the next
+    update failed ("Recompilation triggered with skip_guard_eval_unsafe stance")."""
+    import os
+    import signal
+    import time
+
+    from robotkit.agents.fast.compiled import signals_held
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    finished_inside = False
+    try:
+        with pytest.raises(KeyboardInterrupt), signals_held():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here: the held one only notes the signal
+            finished_inside = True
+        assert finished_inside
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)

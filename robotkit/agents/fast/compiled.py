@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 import statistics
+import threading
 import types
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, Generic, TypeVar
 
 import torch
@@ -34,6 +36,36 @@ def _unguarded_stance() -> contextlib.AbstractContextManager[Any]:
     stance: contextlib.AbstractContextManager[Any] = set_stance(skip_guard_eval_unsafe=True)
     stance.__exit__(None, None, None)  # making it set the stance: put the previous one back
     return stance
+
+
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""What stops a run (``robotkit train``'s Ctrl-C and ``kill``), held back while compiling."""
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back while ``torch.compile`` compiles, then delivered to the
+    handlers there were. The compiler catches an exception raised inside it (the
+    KeyboardInterrupt that stops a run) and carries on without a graph, and the next
+    unguarded call then fails ("Recompilation triggered with skip_guard_eval_unsafe
+    stance") instead of the run stopping with its checkpoint. Only the main thread can set
+    handlers: elsewhere (the background learner) this holds nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+
+    def hold(signum: int, frame: object) -> None:
+        pending.append(signum)
+
+    previous = {sig: signal.signal(sig, hold) for sig in HELD_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if pending:
+            signal.raise_signal(pending[0])
 
 
 class CompiledStep(Generic[S, T]):
@@ -65,12 +97,14 @@ class CompiledStep(Generic[S, T]):
             self._gather(state)
         shapes = (*(tensor.shape for tensor in batch), noise.shape)
         if self._graph is None:
-            result = self._compile_and_call(batch, noise)
+            with signals_held():
+                result = self._compile_and_call(batch, noise)
         elif shapes == self._checked_shapes:
             with self._unguarded:
                 return self._graph(*self._leaves, *batch, noise)
         else:
-            result = self._graph(*self._leaves, *batch, noise)
+            with signals_held():  # the guards may fail and recompile
+                result = self._graph(*self._leaves, *batch, noise)
         self._checked_shapes = shapes
         return result
 
