@@ -192,6 +192,7 @@ def test_a_rendered_episode_is_the_episode_an_evaluation_scores(tmp_path: Path) 
     assert shown == scored and len(frames) == 40
 
 
+@pytest.mark.slow  # two evaluations rendered to video: 1-2.5 min
 def test_train_cli_flags_reach_the_callbacks(tmp_path: Path) -> None:
     pytest.importorskip("tensorboard")
     run_dir = tmp_path / "run"

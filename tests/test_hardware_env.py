@@ -66,7 +66,7 @@ def test_hardware_env_has_the_twins_spaces_and_is_seeded(
         twin.close()
 
 
-def _train(url: str, run_dir: Path, steps: int, resume: bool = False) -> object:
+def _train(url: str, run_dir: Path, steps: int, *extra: str, resume: bool = False) -> object:
     from robotkit.cli import main
 
     if resume:  # the run's stored config wins; only steps and device may be given
@@ -97,6 +97,7 @@ def _train(url: str, run_dir: Path, steps: int, resume: bool = False) -> object:
         "--run-dir",
         str(run_dir),
         "--quiet",
+        *extra,
     ]
     return CliRunner().invoke(main, args)
 
@@ -128,7 +129,7 @@ def test_broker_killed_mid_training_leaves_a_resumable_run(
 
         killer = threading.Thread(target=kill_when_busy)
         killer.start()
-        result = _train(url, run, 400)
+        result = _train(url, run, 400, "--device-patience", "1")  # not the 120 s default
         killer.join()
     output = result.output  # type: ignore[attr-defined]
     assert result.exit_code == 1, output  # type: ignore[attr-defined]
