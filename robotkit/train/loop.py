@@ -385,24 +385,13 @@ class Trainer:
             if stopped_early and self.step % c.checkpoint_interval:
                 self.save_checkpoint()  # stopped by a callback: the run stays resumable
         except DeviceTimeout as error:
-            self.save_checkpoint()
-            raise TrainingStopped(
-                f"the device went silent at step {self.step} ({error}); checkpoint saved",
-                self.run.path,
-                self.step,
-            ) from error
+            raise self._stopped(f"the device went silent at step {self.step} ({error})") from error
         except DeviceError as error:  # a refusal (another robot, the login): not waited out
-            self.save_checkpoint()
-            raise TrainingStopped(
-                f"the device refused the run at step {self.step} ({error}); checkpoint saved",
-                self.run.path,
-                self.step,
+            raise self._stopped(
+                f"the device refused the run at step {self.step} ({error})"
             ) from error
         except KeyboardInterrupt as error:
-            self.save_checkpoint()
-            raise TrainingStopped(
-                f"interrupted at step {self.step}; checkpoint saved", self.run.path, self.step
-            ) from error
+            raise self._stopped(f"interrupted at step {self.step}") from error
         finally:
             if self.learner is not None:
                 self.learner.close()
@@ -410,6 +399,11 @@ class Trainer:
             link.close()
             self._end_callbacks(self._result())  # also after a stop by a signal or the device
         return self._result()
+
+    def _stopped(self, why: str) -> TrainingStopped:
+        """A checkpoint of where the run stopped, and the error that says so."""
+        self.save_checkpoint()
+        return TrainingStopped(f"{why}; checkpoint saved", self.run.path, self.step)
 
     def _result(self) -> TrainResult:
         return TrainResult(
