@@ -3,24 +3,30 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from broker import Mosquitto
 
 pytest.importorskip("torch")
 
+from robotkit.devices import DeviceTimeout
 from robotkit.devices.server import DeviceServer, ServerThread
 from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.twin import make_twin
 from robotkit.robots.base import RobotSpec
 from robotkit.robots.pendulum import PENDULUM
 from robotkit.robots.quadruped import QUADRUPED
+from robotkit.train import loop
 from robotkit.train.config import TrainConfig
-from robotkit.train.loop import Trainer, TrainingStopped, TrainResult
+from robotkit.train.loop import EVAL_SEED_OFFSET, Trainer, TrainingStopped, TrainResult
+from robotkit.train.rundir import RunDir
 
 pytestmark = pytest.mark.broker
 
@@ -154,3 +160,49 @@ def test_a_board_that_comes_back_as_another_robot_stops_the_run_at_once(
     assert float(rows[-1]["downtime_s"]) < 30.0  # not the 60 s patience
     latest = (tmp_path / "run" / "checkpoints" / "latest").read_text().strip()
     assert int(latest.rsplit("_", 1)[-1]) == stopped.step >= 150  # nothing answered is lost
+
+
+class ShortEpisodes:
+    """A device's env whose episodes end after 100 steps, and whose first evaluation
+    episode (its reset seeded as the trainer seeds an evaluation) goes silent at step 30."""
+
+    def __init__(self, env: Any, cuts: list[int]) -> None:
+        self.env, self.cuts, self.steps, self.evaluating = env, cuts, 0, False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, seed: int | None = None, **kwargs: Any) -> Any:
+        self.steps, self.evaluating = 0, seed == EVAL_SEED_OFFSET
+        return self.env.reset(seed=seed, **kwargs)
+
+    def step(self, action: Any) -> Any:
+        self.steps += 1
+        if self.evaluating and self.steps == 30 and self.cuts:
+            self.cuts.pop()
+            raise DeviceTimeout("no observation for 0.5 s")
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return observation, reward, terminated, truncated or self.steps >= 100, info
+
+
+def test_an_evaluation_a_fault_cut_short_runs_after_the_next_episode(
+    mosquitto: Mosquitto, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On a robot the evaluation due at step 200 runs between episodes (at 300); cut short
+    there, it is not recorded and runs again at the end of the next episode (400), not
+    only when the next one falls due (600)."""
+    real_make_env, cuts = loop.make_env, [1]
+    monkeypatch.setattr(loop, "make_env", lambda config: ShortEpisodes(real_make_env(config), cuts))
+    config = dataclasses.replace(
+        tiny_run(mosquitto, patience_s=30.0, timeout_s=1.0),
+        steps=450, eval_interval=200, eval_episodes=2, seed=0,
+    )  # fmt: skip
+    with board(mosquitto.url()):
+        trainer = Trainer(config, tmp_path / "run")
+        trainer.run_training()
+    assert not cuts  # the fault came
+    metrics = RunDir.open(tmp_path / "run").read_metrics()
+    assert [row["steps"] for row in metrics if not math.isnan(row["eval_mean"])] == [400]
+    (fault,) = [row for row in metrics if row["device_faults"] > 0]
+    assert fault["steps"] == 300 and fault["interrupted_steps"] == 0
+    assert [row["outcome"] for row in faults(tmp_path / "run")] == ["resumed"]

@@ -18,7 +18,9 @@ from click.testing import CliRunner  # noqa: E402
 from robotkit.agents.encoder import GRUEncoder  # noqa: E402
 from robotkit.agents.registry import ALGORITHMS  # noqa: E402
 from robotkit.cli import main  # noqa: E402
+from robotkit.cli.progress import describe  # noqa: E402
 from robotkit.train import loop  # noqa: E402
+from robotkit.train.callbacks import Callback, DeviceFault, TensorBoardLogger  # noqa: E402
 from robotkit.train.config import TrainConfig  # noqa: E402
 from robotkit.train.replay import ReplayBuffer  # noqa: E402
 from robotkit.train.rundir import (  # noqa: E402
@@ -126,6 +128,9 @@ def test_a_silent_device_is_ridden_through(tmp_path: Path, monkeypatch: pytest.M
     """A device silent at step 123 and back when reopened: the run goes on to its end, the
     interrupted episode's transitions stay in replay (none bootstrapped across the gap),
     and faults.csv says what happened."""
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
     from robotkit.devices import DeviceTimeout
 
     real_make_env = loop.make_env
@@ -147,14 +152,47 @@ def test_a_silent_device_is_ridden_through(tmp_path: Path, monkeypatch: pytest.M
                 raise DeviceTimeout("no observation for 0.5 s")
             return self.env.step(action)
 
+    class FaultsSeen(Callback):
+        def __init__(self) -> None:
+            self.faults: list[DeviceFault] = []
+
+        def on_fault(self, trainer: loop.Trainer, fault: DeviceFault) -> bool | None:
+            self.faults.append(fault)
+            return None
+
     monkeypatch.setattr(loop, "make_env", lambda config: SilentOnce(real_make_env(config)))
     config = TrainConfig(
         algo="td3", steps=700, warmup_steps=100, batch_size=32, hidden=(32, 32),
         eval_interval=10_000, device_patience_s=30.0,
     )  # fmt: skip
-    trainer = loop.Trainer(config, tmp_path / "run")
+    seen, shown = FaultsSeen(), []
+    board = TensorBoardLogger(tmp_path / "tb")
+    trainer = loop.Trainer(
+        config,
+        tmp_path / "run",
+        callbacks=[seen, board],
+        progress=shown.append,
+        progress_interval_s=0,
+    )
     result = trainer.run_training()
     assert result.steps == 700
+    # the fault reaches the callbacks, the metrics and the progress line
+    (fault,) = seen.faults
+    assert (fault.step, fault.during, fault.interrupted_steps, fault.faults) == (
+        122, "episode", 122, 1
+    )  # fmt: skip
+    assert 0 < fault.downtime_s == fault.total_downtime_s < 30.0 and fault.tries == 1
+    metrics = RunDir.open(tmp_path / "run").read_metrics()
+    (fault_row,) = [row for row in metrics if row["device_faults"] > 0]
+    assert fault_row["steps"] == 122 and fault_row["interrupted_steps"] == 122
+    assert fault_row["downtime_s"] == pytest.approx(fault.downtime_s, rel=1e-3)
+    assert [p.faults for p in shown if p.step < 122] == [0, 0]
+    assert {p.faults for p in shown if p.step > 122} == {1}
+    assert "1 fault ridden through" in describe(shown[-1])
+    events = EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    assert [(e.step, e.value) for e in events.Scalars("device/faults")] == [(122, 1.0)]
+    assert [e.value for e in events.Scalars("device/interrupted_steps")] == [122.0]
     assert len(opened) == 3  # the training env, the evaluation env, the reopened one
     replay = trainer.replay
     assert replay.transitions == 700

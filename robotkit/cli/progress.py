@@ -25,11 +25,16 @@ def fmt_return(value: float) -> str:
 
 
 def describe(progress: Progress) -> str:
-    """The figures beside the bar: current steps/s, the last return, the last evaluation."""
-    return (
+    """The figures beside the bar: current steps/s, the last return, the last evaluation,
+    and the device faults ridden through, once there are any."""
+    figures = (
         f"{progress.steps_per_s:.0f} steps/s  last return {fmt_return(progress.last_return)}  "
         f"last eval {fmt_return(progress.last_eval)}"
     )
+    if progress.faults:
+        plural = "" if progress.faults == 1 else "s"
+        figures += f"  {progress.faults} fault{plural} ridden through ({progress.downtime_s:.0f} s)"
+    return figures
 
 
 class ProgressDisplay:

@@ -63,6 +63,29 @@ class Evaluation:
     """Whether it is the best evaluation of the run so far (the best policy was saved)."""
 
 
+@dataclass(frozen=True)
+class DeviceFault:
+    """The device went silent and came back: a fault the run rode through
+    (``robotkit.train.link``); its ``metrics.csv`` row and its ``faults.csv`` row."""
+
+    step: int
+    """Env steps of the run when the device went silent."""
+    during: str
+    """What it cut short: ``episode`` (a training episode), ``reset`` or ``evaluation``."""
+    interrupted_steps: int
+    """Steps of the training episode it cut short: kept in replay (nothing bootstrapped
+    across the gap), but without an episode row. An evaluation cut short is run again
+    between the next two episodes."""
+    downtime_s: float
+    """Seconds until the device answered again."""
+    tries: int
+    """Reopen tries it took."""
+    faults: int
+    """Faults the run has ridden through, this one included (earlier sessions too)."""
+    total_downtime_s: float
+    """Seconds the run has waited for its device, this fault included."""
+
+
 class Callback:
     """The hooks the trainer calls; each default does nothing."""
 
@@ -79,6 +102,10 @@ class Callback:
 
     def on_evaluation(self, trainer: Trainer, evaluation: Evaluation) -> bool | None:
         """After each evaluation, once its metrics row (and a new best policy) is written."""
+        return None
+
+    def on_fault(self, trainer: Trainer, fault: DeviceFault) -> bool | None:
+        """After the device went silent and came back, once its metrics row is written."""
         return None
 
     def on_end(self, trainer: Trainer, result: TrainResult) -> None:
@@ -212,7 +239,9 @@ class TensorBoardLogger(Callback):
     ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean`` (last 100 episodes),
     ``eval/mean_reward``, ``eval/std_reward``, ``train/critic_loss``, ``train/actor_loss``,
     ``train/loss`` (DQN), ``train/ent_coef`` (SAC), ``time/fps``, ``time/episodes``, and
-    the robot's own ``rollout/safety_trips`` and ``rollout/mean_abs_delta_action``.
+    the robot's own ``rollout/safety_trips`` and ``rollout/mean_abs_delta_action``, and at
+    each fault ridden through ``device/faults``, ``device/downtime_s``,
+    ``device/total_downtime_s`` and ``device/interrupted_steps``.
 
     A resumed session purges the events past its checkpoint (those of the session that
     was cut off), as ``metrics.csv`` drops its rows past it."""
@@ -260,6 +289,16 @@ class TensorBoardLogger(Callback):
     def on_evaluation(self, trainer: Trainer, evaluation: Evaluation) -> bool | None:
         scalars = {"eval/mean_reward": evaluation.mean, "eval/std_reward": evaluation.std}
         self._write(scalars, evaluation.step)
+        return None
+
+    def on_fault(self, trainer: Trainer, fault: DeviceFault) -> bool | None:
+        scalars = {
+            "device/faults": float(fault.faults),
+            "device/downtime_s": fault.downtime_s,
+            "device/total_downtime_s": fault.total_downtime_s,
+            "device/interrupted_steps": float(fault.interrupted_steps),
+        }
+        self._write(scalars, fault.step)
         return None
 
     def on_end(self, trainer: Trainer, result: TrainResult) -> None:

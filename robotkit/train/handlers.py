@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -35,6 +35,19 @@ class Progress:
     last_eval: float
     steps_per_s: float
     """Over the time since the previous report, not the session's average."""
+    faults: int = 0
+    """Device faults the run has ridden through (``robotkit.train.link``)."""
+    downtime_s: float = 0.0
+    """Seconds the run has waited for its device in them."""
+
+
+class EvaluationOnRobot(NamedTuple):
+    """How an evaluation between two episodes on a robot went."""
+
+    completed: bool
+    """False if the device's silence cut it short (it is not recorded)."""
+    first: np.ndarray | None
+    """The first observation of the device that reconnected during it, if one did."""
 
 
 class Evaluations(Callback):
@@ -62,11 +75,13 @@ class Evaluations(Callback):
 
     def between_episodes(self, trainer: Trainer) -> np.ndarray | None:
         """On a robot, the evaluation due, if one is: then the first observation of a
-        device that reconnected during it, if one did."""
+        device that reconnected during it, if one did. One that a fault cut short stays due
+        and runs again between the next two episodes."""
         if not self.due:
             return None
-        self.due = False
-        return trainer._evaluate_on_robot(trainer.link, trainer.run_time())
+        outcome = trainer._evaluate_on_robot(trainer.link, trainer.run_time())
+        self.due = not outcome.completed
+        return outcome.first
 
     def on_end(self, trainer: Trainer, result: TrainResult) -> None:
         if self.env is not None:
@@ -103,9 +118,19 @@ class ProgressReport(Callback):
         if now - then >= self.interval_s or trainer.step == total:
             rate = (trainer.step - then_step) / max(now - then, 1e-9)
             self._last = (now, trainer.step)
-            last_eval = trainer.last_eval[0]
-            self.show(Progress(trainer.step, total, trainer.last_return, last_eval, rate))
+            last_eval, link = trainer.last_eval[0], trainer.link
+            self.show(
+                Progress(
+                    trainer.step,
+                    total,
+                    trainer.last_return,
+                    last_eval,
+                    rate,
+                    faults=link.faults,
+                    downtime_s=link.downtime_s,
+                )
+            )
         return None
 
 
-__all__ = ["Checkpoints", "Evaluations", "Progress", "ProgressReport"]
+__all__ = ["Checkpoints", "EvaluationOnRobot", "Evaluations", "Progress", "ProgressReport"]

@@ -42,6 +42,21 @@ until the device was back (or given up on), the reopen tries, ``resumed``, ``gav
 ``refused`` (the device answered as another robot, or the broker refused the login)."""
 
 
+def faults_ridden_through(fault_log: Path) -> tuple[int, float]:
+    """The ``resumed`` rows of a run's ``faults.csv`` and their downtime (0, 0.0 if none)."""
+    if not fault_log.is_file():
+        return 0, 0.0
+    faults, downtime_s = 0, 0.0
+    with fault_log.open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            if row.get("outcome") != "resumed":
+                continue  # a row the crash of a session cut in half ends in no outcome
+            faults += 1
+            with contextlib.suppress(TypeError, ValueError):
+                downtime_s += float(row["downtime_s"])
+    return faults, downtime_s
+
+
 class DeviceLink:
     """The live env of a run (``env``), reopened by :meth:`ride_through` after a fault."""
 
@@ -57,10 +72,11 @@ class DeviceLink:
         self.fault_log = fault_log
         self.sleep = sleep
         self.env = open_env()
-        self.faults = 0
-        """Faults ridden through in this session."""
-        self.downtime_s = 0.0
-        """Seconds spent waiting for the device in this session."""
+        self.faults, self.downtime_s = faults_ridden_through(fault_log)
+        """Faults ridden through in the run (earlier sessions' included: ``faults.csv``),
+        and the seconds spent waiting for the device in them."""
+        self.last_downtime_s, self.last_tries = 0.0, 0
+        """The wait and the reopen tries of the last fault ridden through."""
 
     def ride_through(
         self, fault: DeviceTimeout, step: int, run_time_s: float
@@ -103,6 +119,7 @@ class DeviceLink:
             waited = time.monotonic() - started
             self.faults += 1
             self.downtime_s += waited
+            self.last_downtime_s, self.last_tries = waited, tries
             self._record(step, run_time_s, waited, tries, "resumed", fault)
             logger.warning("the device is back after %.1f s; training goes on", waited)
             return observation, info

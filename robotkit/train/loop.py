@@ -27,7 +27,13 @@ from robotkit.agents.policy import build_policy
 from robotkit.agents.registry import get_algo, make_agent
 from robotkit.devices import DeviceError, DeviceTimeout
 from robotkit.robots import get_robot
-from robotkit.train.callbacks import Callback, EpisodeEnd, Evaluation, overrides_on_step
+from robotkit.train.callbacks import (
+    Callback,
+    DeviceFault,
+    EpisodeEnd,
+    Evaluation,
+    overrides_on_step,
+)
 from robotkit.train.config import TrainConfig
 from robotkit.train.episodes import (
     EVAL_SEED_OFFSET,
@@ -36,7 +42,13 @@ from robotkit.train.episodes import (
     record_episode,
     run_episode,
 )
-from robotkit.train.handlers import Checkpoints, Evaluations, Progress, ProgressReport
+from robotkit.train.handlers import (
+    Checkpoints,
+    EvaluationOnRobot,
+    Evaluations,
+    Progress,
+    ProgressReport,
+)
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.link import DeviceLink
 from robotkit.train.plan import RunPlan, plan_run
@@ -450,8 +462,11 @@ class Trainer:
                     collector.to_env(action)
                 )
             except DeviceTimeout as fault:  # the episode so far stays in replay, as it is
-                reconnected, _ = link.ride_through(fault, self.step, self.run_time())
+                interrupted = collector.tally.length
+                reconnected = self._ride_through(link, fault, "episode", interrupted)
                 collector.start_episode(first=reconnected)
+                if self.stopped_by is not None:
+                    break
                 continue
             episode_end = bool(terminated or truncated)
             collector.store(action, observation, float(reward), bool(terminated), episode_end)
@@ -505,19 +520,49 @@ class Trainer:
         try:
             observation, _ = link.env.reset(seed=seed)
         except DeviceTimeout as fault:
-            observation, _ = link.ride_through(fault, self.step, run_time_s)
+            return self._ride_through(link, fault, "reset")
         return np.asarray(observation)
 
-    def _evaluate_on_robot(self, link: DeviceLink, run_time_s: float) -> np.ndarray | None:
-        """Evaluate on the robot between episodes; an evaluation the device's silence cut
-        short is skipped (and said): then the first observation of the reconnected device."""
+    def _evaluate_on_robot(self, link: DeviceLink, run_time_s: float) -> EvaluationOnRobot:
+        """Evaluate on the robot between episodes. An evaluation the device's silence cut
+        short is not recorded (and said); the first observation of the reconnected device."""
         try:
             self._evaluate(link.env, run_time_s)
         except DeviceTimeout as fault:
-            log.warning("the evaluation at step %d was cut short and is skipped", self.step)
-            first, _ = link.ride_through(fault, self.step, run_time_s)
-            return np.asarray(first)
-        return None
+            log.warning(
+                "the evaluation at step %d was cut short; it runs again after the next episode",
+                self.step,
+            )
+            return EvaluationOnRobot(False, self._ride_through(link, fault, "evaluation"))
+        return EvaluationOnRobot(True, None)
+
+    def _ride_through(
+        self, link: DeviceLink, fault: DeviceTimeout, during: str, interrupted_steps: int = 0
+    ) -> np.ndarray:
+        """Wait for the silent device (:meth:`DeviceLink.ride_through`), write the fault's
+        metrics row and tell the callbacks: the reconnected device's first observation."""
+        first, _ = link.ride_through(fault, self.step, self.run_time())
+        record = DeviceFault(
+            step=self.step,
+            during=during,
+            interrupted_steps=interrupted_steps,
+            downtime_s=link.last_downtime_s,
+            tries=link.last_tries,
+            faults=link.faults,
+            total_downtime_s=link.downtime_s,
+        )
+        self.run.append_metrics(
+            {
+                "steps": self.step,
+                "device_faults": record.faults,
+                "downtime_s": record.downtime_s,
+                "interrupted_steps": record.interrupted_steps,
+                "time_s": self.run_time(),
+            }
+        )
+        for callback in self.callbacks:
+            self._stop_if(callback.on_fault(self, record), callback)
+        return np.asarray(first)
 
     def _env_action_map(self) -> Callable[[Any], Any]:
         """Policy units ([-1, 1], stored in replay) to the env's: the identity for every

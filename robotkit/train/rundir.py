@@ -76,9 +76,14 @@ METRIC_FIELDS = (
     "steps_per_s",
     "safety_trips",
     "mean_abs_delta_action",
+    "device_faults",
+    "downtime_s",
+    "interrupted_steps",
     "time_s",
 )
-"""Columns of ``metrics.csv``; a row leaves the columns it has no value for empty."""
+"""Columns of ``metrics.csv``; a row leaves the columns it has no value for empty. A fault
+ridden through is a row of its own: ``device_faults`` (the run's so far), ``downtime_s``
+(this one's) and ``interrupted_steps`` (of the training episode it cut short)."""
 
 
 class RunDir:
@@ -372,7 +377,8 @@ class RunDir:
         writer = csv.writer(buffer)
         writer.writerow(METRIC_FIELDS)
         for row in rows:
-            writer.writerow([_format(row[name]) for name in METRIC_FIELDS])
+            # a run begun before a column existed has no value for it
+            writer.writerow([_format(row.get(name)) for name in METRIC_FIELDS])
         atomic_write_text(self.metrics_path, buffer.getvalue())
 
 
