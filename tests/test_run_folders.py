@@ -23,7 +23,9 @@ from click.testing import CliRunner
 from robotkit.cli import main
 from robotkit.train import loop
 from robotkit.train.config import TrainConfig
-from robotkit.train.rundir import RunDir, check_checkpoint
+from robotkit.train.rundir import METRIC_FIELDS, RunDir, check_checkpoint
+
+FAULT_COLUMNS = ("device_faults", "downtime_s", "interrupted_steps")
 
 TINY = [
     "--algo", "td3", "--warmup-steps", "100", "--batch-size", "32", "--hidden", "16,16",
@@ -281,3 +283,20 @@ def test_seeding_from_a_damaged_replay_names_it_and_leaves_no_run(
         output
     )
     assert not (tmp_path / "new").exists()
+
+
+def test_a_run_from_before_the_fault_columns_resumes_with_its_rows(run_copy: Path) -> None:
+    """A metrics.csv written before device_faults/downtime_s/interrupted_steps existed:
+    the resume rewrites it under today's header and keeps its rows' values."""
+    path = run_copy / "metrics.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    old = [i for i, name in enumerate(header) if name not in FAULT_COLUMNS]
+    path.write_text("".join(",".join(line.split(",")[i] for i in old) + "\n" for line in lines))
+    before = [row["eval_mean"] for row in RunDir.open(run_copy).read_metrics()]
+    code, output = resume(run_copy)
+    assert code == 0, output
+    rows = RunDir.open(run_copy).read_metrics()
+    assert path.read_text().splitlines()[0].split(",") == list(METRIC_FIELDS)
+    assert [row["eval_mean"] for row in rows][: len(before)] == pytest.approx(before, nan_ok=True)
+    assert rows[-1]["steps"] == 400
