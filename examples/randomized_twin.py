@@ -62,3 +62,19 @@ torso, friction, bias = (
 print(f"quadruped: {len(draws)} draws, e.g. torso mass x{torso:.3f}, foot friction")
 print(f"  x{friction:.2f}, IMU pitch bias {bias:+.3f} rad")
 quadruped.close()
+
+# a run on the randomised twin keeps each training episode's draws in RUN/draws.csv, beside
+# metrics.csv, so its returns can be read against them (needs the train extra: torch)
+from robotkit.train import TrainConfig, train  # noqa: E402
+from robotkit.train.rundir import RunDir  # noqa: E402
+
+run_dir = Path(tempfile.mkdtemp()) / "run"
+config = TrainConfig(algo="td3", steps=1_500, warmup_steps=500, device="twin://randomized")
+train(config, run_dir)
+run_folder = RunDir.open(run_dir)
+returns = {row["steps"]: row["episode_return"] for row in run_folder.read_metrics()}
+for row in run_folder.read_draws():
+    print(
+        f"  training episode {row['episode']:.0f}: return {returns[row['steps']]:8.1f}, "
+        f"servo torque x{row['servo_torque']:.2f}, latency x{row['action_latency_s']:.2f}"
+    )

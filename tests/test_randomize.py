@@ -185,6 +185,43 @@ def test_the_draws_go_into_info_at_reset_and_on_every_step() -> None:
     env.close()
 
 
+def test_a_run_on_a_randomized_twin_writes_each_episodes_draws(tmp_path: Path) -> None:
+    """draws.csv: a row per training episode, the first the draws of a reset seeded with
+    the run's seed; a resume drops the rows a cut-off session wrote past its checkpoint."""
+    pytest.importorskip("torch")
+    from click.testing import CliRunner
+
+    from robotkit.cli import main
+    from robotkit.train.rundir import RunDir
+
+    def train(steps: int, *more: str) -> None:
+        done = CliRunner().invoke(
+            main,
+            ["train", "pendulum", "--algo", "td3", "--steps", str(steps), "--seed", "3",
+             "--warmup-steps", "100", "--batch-size", "32", "--hidden", "16,16",
+             "--eval-interval", "1000", "--eval-episodes", "1", "--checkpoint-interval", "1000",
+             "--device", "twin://randomized", "--run-dir", str(tmp_path / "run"), "--quiet",
+             *more],
+        )  # fmt: skip
+        assert done.exit_code == 0, done.output
+
+    train(1_000)
+    run = RunDir.open(tmp_path / "run")
+    rows = run.read_draws()
+    assert [(row["steps"], row["episode"]) for row in rows] == [(500, 1), (1_000, 2)]
+    env = gym.make("robotkit/Pendulum-v0", device="twin://randomized")
+    first = env.reset(seed=3)[1]["randomized"]
+    env.close()
+    assert list(rows[0])[2:] == list(first)
+    assert [rows[0][key] for key in first] == pytest.approx(list(first.values()), rel=1e-5)
+    assert rows[0] != rows[1]
+    with run.draws_path.open("a") as handle:  # a session cut off after its checkpoint
+        handle.write("1200,3" + ",1" * len(first) + "\n")
+    train(1_500, "--resume")
+    steps = [row["steps"] for row in RunDir.open(tmp_path / "run").read_draws()]
+    assert steps == [500, 1_000, 1_500]
+
+
 @pytest.mark.parametrize("robot", ["pendulum", "quadruped"])
 def test_the_randomized_env_passes_gymnasium_checker(robot: str) -> None:
     env = gym.make(ENV_IDS[robot], device="twin://randomized")

@@ -119,3 +119,31 @@ def test_a_run_stopped_short_of_its_steps_is_not_reported_as_finished(
     done = CliRunner().invoke(main, ["report", str(root)])
     assert done.exit_code == 1
     assert "no finished runs to report: td3-seed1 (451 of 600 steps) stopped short" in done.output
+
+
+def test_report_on_devices_scores_each_runs_best_policy_per_device(
+    sweep: Path, tmp_path: Path
+) -> None:
+    """On the twin each run's best policy scores what its best evaluation did (the same
+    seeded episode), so the twin column is the seeds' best: mean ± std over seeds."""
+    done = CliRunner().invoke(
+        main,
+        ["report", str(sweep), "--device", "twin", "--device", "twin://hardware",
+         "--episodes", "1", "-o", str(tmp_path / "table.md")],
+    )  # fmt: skip
+    assert done.exit_code == 0, done.output
+    best = [RunDir.open(sweep / f"td3-seed{seed}").best_eval() for seed in (0, 1)]
+    means = [value[1] for value in best if value is not None]
+    mean, spread = sum(means) / 2, abs(means[0] - means[1]) / 2
+    lines = (tmp_path / "table.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if "on `twin`" in line)
+    assert lines[start].endswith("| on `twin` | on `twin://hardware` |")
+    row = next(line for line in lines[start:] if "learning_rate=0.0003) | 2 |" in line)
+    assert row.split(" | ")[3].startswith(f"{mean:,.1f} ± {spread:,.1f} (")
+    assert "/2 upright)" in row.split(" | ")[4]
+
+
+def test_report_on_a_device_that_does_not_exist_names_it_after_the_table(sweep: Path) -> None:
+    done = CliRunner().invoke(main, ["report", str(sweep), "--device", "twin://nosuch"])
+    assert done.exit_code != 0 and "Traceback" not in done.output
+    assert "| task | algorithm |" in done.output and "nosuch" in done.output.splitlines()[-1]

@@ -3,11 +3,17 @@ run directories, thin shells over ``robotkit.train.plot`` and ``robotkit.train.r
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from robotkit.cli.params import need_torch
+
+if TYPE_CHECKING:  # the trainer's modules load only when a command runs
+    from robotkit.cli.scores import DeviceScore
+    from robotkit.train.report import ReportRow
 
 
 @click.command()
@@ -54,10 +60,39 @@ def plot(run_dirs: tuple[Path, ...], output: Path, title: str | None) -> None:
     default=None,
     help="Write one learning-curve PNG per task into this folder (needs matplotlib).",
 )
-def report(paths: tuple[Path, ...], output: Path | None, curves: Path | None) -> None:
+@click.option(
+    "--device",
+    "devices",
+    multiple=True,
+    help="Also score each run's policy on this device (twin, twin://hardware, a realism "
+    "TOML, ...); several give the transfer matrix: a column per device, mean ± std over seeds.",
+)
+@click.option(
+    "--episodes",
+    type=click.IntRange(min=1),
+    default=10,
+    show_default=True,
+    help="Episodes per run and --device.",
+)
+@click.option(
+    "--checkpoint",
+    default="best",
+    show_default=True,
+    help="The policy --device scores: 'best', 'latest' or a step_... folder.",
+)
+def report(
+    paths: tuple[Path, ...],
+    output: Path | None,
+    curves: Path | None,
+    devices: tuple[str, ...],
+    episodes: int,
+    checkpoint: str,
+) -> None:
     """A table in the paper's form over the run directories in PATHS (runs, or folders of
     runs such as a sweep's): per algorithm and task, final and best evaluation (mean ± std
-    over seeds), the top-5 seeds' best, steps until solved, mean abs(Δaction), safety trips."""
+    over seeds), the top-5 seeds' best, steps until solved, mean abs(Δaction), safety trips.
+    With --device, each run's policy is also scored on each device (its first reset seeded
+    as the run's evaluations are), a column per device."""
     need_torch()
     from robotkit.train.report import markdown_table, plot_curves, read_curves, rows_of
     from robotkit.train.report import stopped_short as short_of
@@ -66,6 +101,11 @@ def report(paths: tuple[Path, ...], output: Path | None, curves: Path | None) ->
         runs = read_curves(paths)
         rows = rows_of(runs)
         table = markdown_table(rows)
+        click.echo(table)  # before the scoring on --device, which takes a while
+        if devices:
+            matrix = transfer_matrix(rows, devices, episodes, checkpoint)
+            click.echo("\n" + matrix)
+            table += "\n\n" + matrix
         if output is not None:
             from robotkit.atomic import atomic_write_text
 
@@ -73,10 +113,42 @@ def report(paths: tuple[Path, ...], output: Path | None, curves: Path | None) ->
         written = plot_curves(rows, curves) if curves is not None else []
     except (ValueError, OSError) as error:
         raise click.ClickException(str(error).splitlines()[0]) from error
-    click.echo(table)
     short = short_of(runs)
     if short:
         names = ", ".join(curve.describe_progress() for curve in short)
         click.echo(f"warning: left out {len(short)} run(s) short of their steps: {names}", err=True)
     for path in [*([output] if output else []), *written]:
         click.echo(f"wrote {path}", err=True)
+
+
+def transfer_matrix(
+    rows: Sequence[ReportRow], devices: tuple[str, ...], episodes: int, checkpoint: str
+) -> str:
+    """Every run of ``rows`` scored on every device (each line said on stderr as it comes,
+    the work is long): the transfer table."""
+    from robotkit.cli.evaluate import score_on_device
+    from robotkit.cli.scores import TransferRow, seeds_cell, transfer_table
+    from robotkit.devices import DeviceError
+    from robotkit.train.episodes import EVAL_SEED_OFFSET
+    from robotkit.train.rundir import RunDir
+
+    transfer = []
+    for row in rows:
+        scores: dict[str, list[DeviceScore]] = {device: [] for device in devices}
+        for curve in row.runs:
+            run = RunDir.open(curve.path)
+            policy = run.load_policy(checkpoint)
+            first_seed = run.config.seed + EVAL_SEED_OFFSET
+            for device in devices:
+                try:
+                    score = score_on_device(run.config, policy, device, episodes, first_seed)
+                except DeviceError as error:
+                    raise click.ClickException(f"{device}: {error}") from error
+                scores[device].append(score)
+                click.echo(f"{curve.path} on {device}: {seeds_cell([score])}", err=True)
+        transfer.append(TransferRow(row.task, row.label, scores))
+    heading = (
+        f"Each run's `{checkpoint}` policy, {episodes} episodes per device (the first reset "
+        "seeded as the run's evaluations), mean ± std over seeds:"
+    )
+    return "\n".join([heading, "", *transfer_table(transfer, devices)])

@@ -6,44 +6,60 @@ from __future__ import annotations
 import dataclasses
 import statistics
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from robotkit.cli.params import need_torch
 from robotkit.robots import get_robot
 
+if TYPE_CHECKING:  # torch and the trainer load only when a command runs
+    from robotkit.agents.policy import TorchPolicy
+    from robotkit.cli.scores import DeviceScore
+    from robotkit.train.config import TrainConfig
+
+
+def score_on_device(
+    config: TrainConfig, policy: TorchPolicy, device: str, episodes: int, first_seed: int
+) -> DeviceScore:
+    """``episodes`` episodes of a run's ``policy`` (no exploration) on ``device``, the first
+    reset seeded ``first_seed``, the others chained, as the run's evaluations are."""
+    from robotkit.cli.scores import DeviceScore, episode_score
+    from robotkit.train.episode_info import LastInfo
+    from robotkit.train.episodes import evaluate, make_env
+
+    spec = get_robot(config.robot)
+    env = LastInfo(make_env(dataclasses.replace(config, device=device)))
+    try:
+        _, _, returns = evaluate(policy, env, episodes, first_seed)
+        ends = env.episodes()
+    finally:
+        env.close()
+    return DeviceScore(
+        device,
+        tuple(
+            episode_score(spec, episode_return, observation, info)
+            for episode_return, (observation, info) in zip(returns, ends, strict=True)
+        ),
+    )
+
 
 def _evaluate_on_devices(
     run_dir: Path, episodes: int, checkpoint: str, seed: int | None, devices: tuple[str, ...]
 ) -> None:
     """``eval`` with several devices: each device's episodes, then the table."""
-    from robotkit.cli.scores import DeviceScore, device_table, episode_score
+    from robotkit.cli.scores import device_table
     from robotkit.devices import DeviceError
-    from robotkit.train.episode_info import LastInfo
-    from robotkit.train.episodes import EVAL_SEED_OFFSET, evaluate, make_env
+    from robotkit.train.episodes import EVAL_SEED_OFFSET
     from robotkit.train.rundir import RunDir
 
     scores = []
     try:
         run = RunDir.open(run_dir)
         policy = run.load_policy(checkpoint)
-        spec = get_robot(run.config.robot)
         first_seed = run.config.seed + EVAL_SEED_OFFSET if seed is None else seed
         for device in devices:
-            env = LastInfo(make_env(dataclasses.replace(run.config, device=device)))
-            try:
-                _, _, returns = evaluate(policy, env, episodes, first_seed)
-                ends = env.episodes()
-            finally:
-                env.close()
-            score = DeviceScore(
-                device,
-                tuple(
-                    episode_score(spec, episode_return, observation, info)
-                    for episode_return, (observation, info) in zip(returns, ends, strict=True)
-                ),
-            )
+            score = score_on_device(run.config, policy, device, episodes, first_seed)
             scores.append(score)
             click.echo(f"{device}: mean return {score.cells()[1]} over {episodes} episodes")
     except (ValueError, OSError, DeviceError) as error:

@@ -3,7 +3,8 @@
 A policy trained on one twin meets another robot; ``robotkit eval RUN --device twin --device
 twin://hardware`` and ``robotkit run POLICY --device ... --device ...`` put the scores side
 by side: the mean return ± std of the episodes, how many ended upright (the pendulum) and
-the distance walked (the quadruped).
+the distance walked (the quadruped). ``robotkit report RUNS --device ... --device ...`` does
+so for every run and puts an algorithm's seeds in one cell (:func:`transfer_table`).
 """
 
 from __future__ import annotations
@@ -68,4 +69,39 @@ def device_table(scores: Sequence[DeviceScore]) -> list[str]:
     """The scores as a Markdown table, a row per device."""
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(score.cells()) + " |" for score in scores]
+    return lines
+
+
+@dataclass(frozen=True)
+class TransferRow:
+    """One algorithm on one task: each device's scores, a :class:`DeviceScore` per seed."""
+
+    task: str
+    label: str
+    scores: Mapping[str, Sequence[DeviceScore]]
+
+
+def seeds_cell(scores: Sequence[DeviceScore]) -> str:
+    """The seeds' scores on one device: the mean ± std over seeds of each seed's mean
+    return, and the episodes that ended upright (or the mean distance walked)."""
+    means = [statistics.fmean(e.episode_return for e in score.episodes) for score in scores]
+    episodes = [episode for score in scores for episode in score.episodes]
+    upright = [e.upright for e in episodes if e.upright is not None]
+    distances = [e.distance_m for e in episodes if e.distance_m is not None]
+    cell = f"{statistics.fmean(means):,.1f} ± {statistics.pstdev(means):,.1f}"
+    if upright:
+        cell += f" ({sum(upright)}/{len(upright)} upright)"
+    if distances:
+        cell += f" ({statistics.fmean(distances):.2f} m)"
+    return cell
+
+
+def transfer_table(rows: Sequence[TransferRow], devices: Sequence[str]) -> list[str]:
+    """A Markdown table, a row per algorithm and task, a column per device."""
+    header = ["task", "algorithm", "seeds", *(f"on `{device}`" for device in devices)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        seeds = len(next(iter(row.scores.values()), ()))
+        cells = [seeds_cell(row.scores[device]) for device in devices]
+        lines.append("| " + " | ".join([row.task, row.label, str(seeds), *cells]) + " |")
     return lines

@@ -47,6 +47,9 @@ class EpisodeEnd:
     losses: Mapping[str, float] = field(default_factory=dict)
     """The update rule's mean losses since the last episode (``critic_loss``, ``actor_loss``,
     ``q_loss``, ``alpha``: whichever it has; none during warm-up)."""
+    randomized: Mapping[str, float] = field(default_factory=dict)
+    """A randomised twin's draws for the episode (``info["randomized"]``; its row of
+    ``draws.csv``), empty on any other device."""
 
 
 @dataclass(frozen=True)

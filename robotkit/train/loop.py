@@ -510,6 +510,7 @@ class Trainer:
             safety_trips=int(info.get("episode_safety_trips", 0)),
             mean_abs_delta_action=tally.delta_sum / max(tally.length - 1, 1),
             losses=losses,
+            randomized=dict(info.get("randomized", {})),
         )
         self._record_episode(finished, self.run_time(now))
         # a robot has one body: a due evaluation runs here, between two episodes
@@ -589,6 +590,8 @@ class Trainer:
                 "time_s": time_s,
             }
         )
+        if episode.randomized:
+            self.run.append_draws(episode.step, episode.episode, episode.randomized)
         for callback in self.callbacks:
             self._stop_if(callback.on_episode(self, episode), callback)
 

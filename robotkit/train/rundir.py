@@ -5,7 +5,9 @@ Layout::
     RUN/
       config.json            the resolved TrainConfig (+ format version)
       encoder.npz, .json     the frozen GRU and its content hash (R-/RA- algorithms)
-      metrics.csv            one row per finished episode and one per evaluation
+      metrics.csv            one row per finished episode, evaluation and device fault
+      draws.csv              a randomised twin's draws, one row per finished episode
+      faults.csv             one row per device fault (``robotkit.train.link``)
       checkpoints/
         latest               name of the newest complete checkpoint
         step_00010000/       policy.pt, agent.pt, state.json, replay/*.npy
@@ -40,7 +42,7 @@ import pickle
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -371,15 +373,38 @@ class RunDir:
         return read_metrics(self.metrics_path)
 
     def truncate_metrics(self, last_step: int) -> None:
-        """Drop rows after ``last_step`` (and any half-written line) before a resume."""
-        rows = [row for row in self.read_metrics() if row["steps"] <= last_step]
-        buffer = io.StringIO()
-        writer = csv.writer(buffer)
-        writer.writerow(METRIC_FIELDS)
-        for row in rows:
-            # a run begun before a column existed has no value for it
-            writer.writerow([_format(row.get(name)) for name in METRIC_FIELDS])
-        atomic_write_text(self.metrics_path, buffer.getvalue())
+        """Drop rows after ``last_step`` (and any half-written line) before a resume, in
+        ``metrics.csv`` and ``draws.csv``."""
+        _truncate(self.metrics_path, METRIC_FIELDS, last_step)
+        if self.draws_path.is_file():
+            _truncate(self.draws_path, _header(self.draws_path), last_step)
+
+    # -- domain randomisation --------------------------------------------------------------
+
+    @property
+    def draws_path(self) -> Path:
+        return self.path / "draws.csv"
+
+    def append_draws(self, step: int, episode: int, draws: Mapping[str, float]) -> None:
+        """A training episode's draws on a randomised twin (``info["randomized"]``) as a row
+        of ``draws.csv``: ``steps, episode`` and a column per draw, those of its first row.
+        A draw that column has not (a resume on another realism) is left out, and said."""
+        path = self.draws_path
+        if not path.is_file():
+            header: tuple[str, ...] = ("steps", "episode", *draws)
+            atomic_write_text(path, _csv_line(header))
+        else:
+            header = _header(path)
+        unknown = sorted(set(draws) - set(header))
+        if unknown:
+            log.warning("%s has no column for the draws %s: left out", path, ", ".join(unknown))
+        row = {"steps": step, "episode": episode, **draws}
+        with path.open("a", newline="") as handle:
+            handle.write(_csv_line([_format(row.get(name)) for name in header]))
+
+    def read_draws(self) -> list[dict[str, float]]:
+        """Every complete row of ``draws.csv`` as floats (none if the twin drew nothing)."""
+        return read_metrics(self.draws_path)
 
 
 def read_metrics(path: Path) -> list[dict[str, float]]:
@@ -405,6 +430,25 @@ def read_metrics(path: Path) -> list[dict[str, float]]:
             except ValueError:
                 continue
     return rows
+
+
+def _csv_line(values: Sequence[Any]) -> str:
+    buffer = io.StringIO()
+    csv.writer(buffer).writerow(values)
+    return buffer.getvalue()
+
+
+def _header(path: Path) -> tuple[str, ...]:
+    with path.open(newline="") as handle:
+        return tuple(next(csv.reader(handle), ()))
+
+
+def _truncate(path: Path, columns: Sequence[str], last_step: int) -> None:
+    """Rewrite the CSV at ``path`` under ``columns`` with the rows up to ``last_step``."""
+    rows = [row for row in read_metrics(path) if row["steps"] <= last_step]
+    # a run begun before a column existed has no value for it
+    lines = [_csv_line([_format(row.get(name)) for name in columns]) for row in rows]
+    atomic_write_text(path, _csv_line(columns) + "".join(lines))
 
 
 def _format(value: Any) -> str:
