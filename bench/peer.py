@@ -228,10 +228,11 @@ def main() -> None:
     if args.sb3_worker:
         sb3_train(args.seeds[0], args.steps, args.device, args.eval_interval, args.out)
         return
+    # Seed by seed, so that a table cut short still pairs each learner's seeds.
     runs = [
         Run(learner, seed, args.out / f"{learner}-seed{seed}")
-        for learner in args.learners
         for seed in args.seeds
+        for learner in args.learners
     ]
     print(
         f"pendulum {args.device}, {args.steps:,} steps, seeds {args.seeds}, eval every "
