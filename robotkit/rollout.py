@@ -13,6 +13,7 @@ import numpy as np
 from robotkit.envs import make_env
 from robotkit.robots.pendulum import pendulum_angle
 from robotkit.targets import is_twin
+from robotkit.transitions import TransitionRecorder
 from robotkit.video import write_video
 
 PolicyFn = Callable[[np.ndarray, bool], Any]
@@ -204,11 +205,13 @@ def run_rollout(
     video: str | Path | None = None,
     max_steps: int | None = None,
     view: bool = False,
+    recorder: TransitionRecorder | None = None,
 ) -> Iterator[EpisodeResult]:
     """Roll ``policy`` out for ``episodes`` episodes; yields one result per episode.
 
     ``max_steps`` ends each episode early (rendering a whole episode takes a while);
-    ``view`` shows them in MuJoCo's viewer, in real time (``render_mode="human"``)."""
+    ``view`` shows them in MuJoCo's viewer, in real time (``render_mode="human"``);
+    ``recorder`` writes each episode's transitions (``robotkit.transitions``)."""
     render_mode = "human" if view else "rgb_array" if video else None
     discrete = policy.discrete_mode(discrete)
     env = make_env(robot, discrete, device, render_mode)
@@ -220,8 +223,13 @@ def run_rollout(
             observation, info = env.reset(seed=seed if episode == 0 else None)
             total, steps, start, done = 0.0, 0, True, False
             upright_from: int | None = None
+            if recorder is not None:
+                recorder.start(observation)
             while not done:
-                observation, reward, terminated, truncated, info = env.step(act(observation, start))
+                action = act(observation, start)
+                observation, reward, terminated, truncated, info = env.step(action)
+                if recorder is not None:
+                    recorder.add(action, float(reward), bool(terminated), observation)
                 start, done = False, terminated or truncated
                 done = done or (max_steps is not None and steps + 1 >= max_steps)
                 total += float(reward)
@@ -231,6 +239,8 @@ def run_rollout(
                     upright_from = (upright_from or steps) if upright else None
                 if video and episode == 0:
                     frames.append(env.render())  # type: ignore[arg-type]
+            if recorder is not None:
+                recorder.end_episode()
             written = None
             if video is not None and frames:
                 written = write_video(video, frames, env.metadata["render_fps"])

@@ -11,6 +11,7 @@ from robotkit.cli.params import RobotName
 from robotkit.envs import ENV_IDS
 from robotkit.robots import get_robot, robot_names
 from robotkit.rollout import EpisodeResult, PlanningTime, RolloutPolicy, run_rollout
+from robotkit.transitions import TransitionRecorder
 
 
 @click.command()
@@ -76,6 +77,13 @@ def envs() -> None:
     is_flag=True,
     help="Watch the episodes live in MuJoCo's viewer, in real time (twin only; needs a display).",
 )
+@click.option(
+    "--save-transitions",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write each episode's transitions into this (new or empty) folder, for "
+    "'robotkit train --seed-replay FOLDER' to start its replay with.",
+)
 def rollout(
     robot: str,
     policy: str,
@@ -88,6 +96,7 @@ def rollout(
     device: str,
     video: str | None,
     view: bool,
+    save_transitions: Path | None,
 ) -> None:
     """Run a policy on ROBOT and print each episode's return and safety trips."""
     import gymnasium as gym
@@ -101,15 +110,26 @@ def rollout(
         if video is not None:
             check_video_target(Path(video))  # before the episodes, not after them
         chosen = RolloutPolicy.parse(policy, model, clairvoyant)
+        recorder = None
+        if save_transitions is not None:
+            meta = {"robot": robot, "device": device, "policy": policy, "seed": seed}
+            meta["discrete"] = chosen.discrete_mode(discrete)
+            recorder = TransitionRecorder(save_transitions, meta)
         results = []
         for result in run_rollout(
-            robot, chosen, episodes, seed, discrete, device, video, max_steps, view
+            robot, chosen, episodes, seed, discrete, device, video, max_steps, view, recorder
         ):
             results.append(result)
             click.echo(_episode_line(result, robot))
             if result.video is not None:
                 click.echo(f"wrote {result.video}")
         _echo_summary(results, get_robot(robot).control_period_s)
+        if recorder is not None:
+            steps = sum(result.steps for result in results)
+            click.echo(
+                f"wrote {steps:,} transitions of {recorder.episodes} episodes to "
+                f"{save_transitions} (robotkit train {robot} --seed-replay {save_transitions})"
+            )
     except (ValueError, FileNotFoundError, VideoError, NoDisplayError, gym.error.Error) as error:
         raise click.ClickException(str(error)) from error
 

@@ -55,6 +55,7 @@ from robotkit.train.plan import RunPlan, plan_run
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import flush_denormals, tune_allocator
+from robotkit.transitions import is_transitions_folder, read_transitions
 
 log = logging.getLogger(__name__)
 
@@ -281,7 +282,7 @@ class Trainer:
             return None
         if restoring or self.run.has_encoder():
             return self.run.load_encoder()
-        if self.config.seed_replay:
+        if self.config.seed_replay and not is_transitions_folder(Path(self.config.seed_replay)):
             # seeded transitions hold the other run's encodings: adopt its encoder
             source = RunDir.open(Path(self.config.seed_replay))
             if not source.has_encoder():
@@ -297,6 +298,9 @@ class Trainer:
         return encoder
 
     def _seed_replay(self, source_dir: Path) -> None:
+        if is_transitions_folder(source_dir):
+            self._seed_replay_from_rollout(source_dir)
+            return
         source = RunDir.open(source_dir)
         if source.config.robot != self.config.robot:
             raise ValueError(
@@ -313,6 +317,42 @@ class Trainer:
         except (OSError, ValueError, EOFError, KeyError) as error:
             detail = str(error).splitlines()[0] if str(error) else type(error).__name__
             raise ValueError(f"{checkpoint / 'replay'} cannot be read back: {detail}") from error
+
+    def _seed_replay_from_rollout(self, folder: Path) -> None:
+        """Start the replay with a rollout's transitions (``robotkit.transitions``), each
+        episode encoded as the loop encodes its own: normalised, through this run's encoder
+        (the previous action fed to the GRU where it takes one)."""
+        recorded = read_transitions(folder)
+        if recorded.robot != self.config.robot:
+            raise ValueError(
+                f"{folder} holds {recorded.robot} transitions, not {self.config.robot}"
+            )
+        if recorded.discrete != self.info.discrete:
+            kinds = ("continuous", "discrete")
+            raise ValueError(
+                f"{folder} holds {kinds[recorded.discrete]} actions; {self.config.algo} takes "
+                f"{kinds[self.info.discrete]} ones"
+            )
+        stepper = self.policy.encoder.numpy_stepper()
+        mean, std = self.policy.obs_mean.numpy(), self.policy.obs_std.numpy()
+        added = 0
+        for episode in recorded.episodes():
+            observations = (episode.observations - mean) / std
+            feature, state = stepper.step(observations[0], stepper.initial_state())
+            self.replay.start_episode(feature)
+            for t in range(episode.steps):
+                action: Any = episode.actions[t]
+                if self.info.discrete:
+                    action = int(action)
+                else:
+                    action = np.asarray(action, np.float32).reshape(self.policy.action_dim)
+                    state = stepper.observe_action(state, action)
+                feature, state = stepper.step(observations[t + 1], state)
+                end = t == episode.steps - 1
+                terminated = bool(episode.terminated[t])
+                self.replay.add(action, float(episode.rewards[t]), terminated, feature, end)
+            added += episode.steps
+        log.info("seeded the replay with %d transitions from %s", added, folder)
 
     def _restore(self, folder: Path) -> None:
         """Continue from the (checked, ``RunDir.intact_checkpoint``) checkpoint in
