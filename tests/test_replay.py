@@ -133,3 +133,66 @@ def test_a_million_pendulum_transitions_fit_in_600_mb() -> None:
     megabytes = buffer.nbytes / 1e6
     print(f"1M pendulum transitions, 6 + 128 floats per feature: {megabytes:.0f} MB")
     assert megabytes <= 600
+
+
+def n_step_reference(
+    transitions: list[tuple], episodes: list[int], n: int, gamma: float
+) -> dict[float, tuple[float, float, float]]:
+    """From the stored list, per first feature: the discounted reward sum over up to ``n``
+    steps of its episode (to a termination), 1 − γ^(k−1)·(1 − terminated), the k-th next
+    feature."""
+    reference, start = {}, 0
+    for length in episodes:
+        episode = transitions[start : start + length]
+        start += length
+        for i, (feature, *_rest) in enumerate(episode):
+            total, steps, terminated, last_next = 0.0, 0, False, 0.0
+            for j in range(i, min(i + n, length)):
+                _, _, reward, terminated, last_next = episode[j]
+                total += gamma ** (j - i) * reward
+                steps += 1
+                if terminated:
+                    break
+            bootstrap = 0.0 if terminated else gamma ** (steps - 1)
+            reference[feature] = (total, 1.0 - bootstrap, last_next)
+    return reference
+
+
+@pytest.mark.parametrize(
+    ("capacity", "episodes"), [(100, [5, 3, 7, 2]), (16, [6, 4, 9, 5, 7])]
+)  # fmt: skip
+def test_n_step_targets_sum_each_episodes_rewards_and_stop_at_its_end(
+    capacity: int, episodes: list[int]
+) -> None:
+    """Odd episodes end terminated (no bootstrap), even ones by the time limit (bootstrap
+    from the last next feature at γ^k); a ring that wrapped gives the same spans."""
+    gamma = 0.9
+    buffer = ReplayBuffer(capacity, feature_dim=2, action_dim=1, n_step=3, gamma=gamma)
+    reference = n_step_reference(fill(buffer, episodes), episodes, 3, gamma)
+    batch = buffer.sample(3000, np.random.default_rng(5))
+    seen = set()
+    for feature, reward, done, next_feature in zip(
+        batch.features[:, 0].tolist(), batch.rewards[:, 0].tolist(),
+        batch.dones[:, 0].tolist(), batch.next_features[:, 0].tolist(), strict=True,
+    ):  # fmt: skip
+        total, expected_done, expected_next = reference[feature]
+        assert reward == pytest.approx(total, rel=1e-5), feature
+        assert done == pytest.approx(expected_done, abs=1e-6), feature
+        assert next_feature == expected_next, feature
+        seen.add(feature)
+    assert len(seen) == len(buffer)  # every sampleable row came up
+    # a span that met the time limit bootstraps at a lower discount; one that terminated not
+    assert {round(value, 4) for value in batch.dones[:, 0].tolist()} == {0.0, 0.1, 0.19, 1.0}
+
+
+def test_one_step_replay_is_the_plain_sample() -> None:
+    plain, one = ReplayBuffer(50, 2, 1), ReplayBuffer(50, 2, 1, n_step=1, gamma=0.5)
+    fill(plain, [5, 3, 7])
+    fill(one, [5, 3, 7])
+    for a, b in zip(
+        plain.sample(64, np.random.default_rng(3)), one.sample(64, np.random.default_rng(3)),
+        strict=True,
+    ):  # fmt: skip
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="n_step must be at least 1"):
+        ReplayBuffer(10, 2, 1, n_step=0)

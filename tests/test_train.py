@@ -421,3 +421,19 @@ def test_resume_accepts_the_run_s_own_options(trained: dict[str, Path], tmp_path
 def _checkpoint_step(run_dir: Path) -> int:
     latest = RunDir.open(run_dir).checkpoint_path("latest")
     return int(json.loads((latest / "state.json").read_text())["step"])
+
+
+def test_n_step_reaches_the_replay_and_the_run_record(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        main,
+        ["train", "pendulum", "--algo", "td3", "--steps", "300", "--warmup-steps", "100",
+         "--batch-size", "32", "--hidden", "16,16", "--eval-interval", "1000", "--n-step", "3",
+         "--gamma", "0.95", "--run-dir", str(tmp_path / "run"), "--quiet"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    run = RunDir.open(tmp_path / "run")
+    assert (run.config.n_step, run.config.gamma) == (3, 0.95)
+    trainer = loop.Trainer(run.config, tmp_path / "run", resume=True)
+    assert (trainer.replay.n_step, trainer.replay.gamma) == (3, 0.95)
+    dones = trainer.replay.sample(64, np.random.default_rng(0)).dones.numpy()
+    assert np.isclose(dones, 1 - 0.95**2).mean() > 0.9  # 3-step spans: γ³ at the bootstrap

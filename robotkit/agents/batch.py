@@ -20,4 +20,6 @@ class Batch(NamedTuple):
     next_features: Tensor
     """[B, feature_dim] at s'."""
     dones: Tensor
-    """[B, 1] 1.0 where s' is terminal (not for time-limit truncation)."""
+    """[B, 1] 1.0 where s' is terminal (not for time-limit truncation). Read as a factor,
+    ``r + (1 - done)·γ·Q(s')``: an n-step replay sets it to 1 − γ^(k−1)·(1 − terminated) for
+    a k-step span (``robotkit.train.replay``)."""

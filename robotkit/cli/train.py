@@ -231,6 +231,12 @@ def _session_callbacks(
     help="Discount factor [0.99].",
 )
 @click.option(
+    "--n-step",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Env steps each replayed target sums before it bootstraps (n-step returns) [1].",
+)
+@click.option(
     "--exploration-noise",
     "exploration",
     type=click.Choice(["gaussian", "pink", "ou"]),

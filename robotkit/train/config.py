@@ -128,6 +128,7 @@ POSITIVE_FIELDS = (
     "policy_delay",
     "update_every",
     "torch_threads",
+    "n_step",
 )
 """Count fields that must be at least 1 (None: resolved later)."""
 
@@ -175,6 +176,9 @@ class TrainConfig:
     their own fan-in); default per robot (:data:`ROBOT_DEFAULTS`)."""
     gamma: float = 0.99
     """Discount factor."""
+    n_step: int = 1
+    """Env steps each replayed target spans before it bootstraps (``--n-step``;
+    ``robotkit.train.replay``); 1 is the one-step target of every algorithm's paper."""
     tau: float = 0.005
     """Polyak factor of the target networks (continuous algorithms)."""
     policy_noise: float = 0.2

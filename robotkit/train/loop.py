@@ -251,6 +251,8 @@ class Trainer:
             self.policy.encoder.feature_dim,
             self.policy.action_dim,
             self.info.discrete,
+            n_step=c.n_step,
+            gamma=c.gamma,
         )
         self.step = 0
         self.episode = 0

@@ -11,7 +11,14 @@ so it is never stored twice. Rows are written in time order into a ring:
   and the next episode starts one row further.
 
 Only rows whose successor is in the buffer are sampleable (``valid``), so the next row of a
-sampled row is always its true next feature, also when the ring wraps. One million
+sampled row is always its true next feature, also when the ring wraps.
+
+With ``n_step`` > 1 a sampled transition spans up to ``n_step`` rows of its episode: the
+reward is r_t + γ r_{t+1} + ... over the k rows it spans (k < n at a termination or the
+episode's end), the next feature is the k-th successor's, and ``dones`` is
+1 − γ^(k−1)·(1 − terminated), so every update's ``r + (1 − done)·γ·Q(s')`` is the n-step
+target r + γ^k (1 − terminated) Q(s_{t+k}) with no change to the update rules. (Uncorrected
+for the off-policy actions inside the span, as in D4PG and Rainbow.) One million
 pendulum transitions with a 128-wide encoding: 1M x (6 + 128) float32 features plus
 action, reward and two flags, about 546 MB (``ReplayBuffer.nbytes``).
 """
@@ -33,10 +40,21 @@ class ReplayBuffer:
     """A ring of ``capacity`` feature rows (see the module docstring)."""
 
     def __init__(
-        self, capacity: int, feature_dim: int, action_dim: int, discrete: bool = False
+        self,
+        capacity: int,
+        feature_dim: int,
+        action_dim: int,
+        discrete: bool = False,
+        n_step: int = 1,
+        gamma: float = 0.99,
     ) -> None:
         if capacity < 2:
             raise ValueError(f"replay capacity must be at least 2, got {capacity}")
+        if n_step < 1:
+            raise ValueError(f"n_step must be at least 1, got {n_step}")
+        self.n_step = n_step
+        self.gamma = gamma
+        """The discount the n-step sums use (the update rule's own)."""
         self.capacity = capacity
         self.feature_dim = feature_dim
         self.action_dim = action_dim
@@ -115,20 +133,49 @@ class ReplayBuffer:
         """A uniform minibatch of transitions: fresh arrays (``numpy.take``, which gathers
         rows at about half the cost of torch's indexing) handed to torch without a copy."""
         rows = self.sample_indices(batch_size, rng)
-        next_rows = rows + 1
-        next_rows[next_rows == self.capacity] = 0
 
         def gathered(array: np.ndarray, at: np.ndarray = rows) -> Tensor:
             return torch.from_numpy(array.take(at, axis=0))
 
         actions = gathered(self.actions)
+        if self.n_step == 1:
+            next_rows = rows + 1
+            next_rows[next_rows == self.capacity] = 0
+            rewards, dones = gathered(self.rewards), gathered(self.terminated)
+        else:
+            next_rows, reward_sums, bootstrap = self.n_step_spans(rows)
+            rewards = torch.from_numpy(reward_sums[:, None])
+            dones = torch.from_numpy(1.0 - bootstrap[:, None])
         return Batch(
             features=gathered(self.features),
             actions=actions.long() if self.discrete else actions,
-            rewards=gathered(self.rewards),
+            rewards=rewards,
             next_features=gathered(self.features, next_rows),
-            dones=gathered(self.terminated),
+            dones=dones,
         )
+
+    def n_step_spans(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each sampled row: the row of its bootstrap feature, the discounted reward sum
+        over the rows it spans, and γ^(k−1)·(1 − terminated) (see the module docstring)."""
+        last = rows.copy()
+        reward_sums = self.rewards[rows, 0].astype(np.float64)
+        terminated = self.terminated[rows, 0] > 0
+        bootstrap = np.ones(len(rows))
+        going = ~terminated
+        for k in range(1, self.n_step):
+            successor = (last + 1) % self.capacity
+            # a successor that is itself a transition is the same episode's next step
+            going &= self.valid[successor]
+            if not going.any():
+                break
+            last[going] = successor[going]
+            reward_sums[going] += self.gamma**k * self.rewards[successor[going], 0]
+            bootstrap[going] *= self.gamma
+            terminated[going] = self.terminated[successor[going], 0] > 0
+            going &= ~terminated
+        bootstrap[terminated] = 0.0
+        next_rows = (last + 1) % self.capacity
+        return next_rows, reward_sums.astype(np.float32), bootstrap.astype(np.float32)
 
     def transitions_of_rows(self) -> np.ndarray:
         """Indices of every sampleable row (for tests and seeding)."""
