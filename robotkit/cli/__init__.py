@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "plot": "robotkit.cli.curves:plot",
     "report": "robotkit.cli.curves:report",
     "sweep": "robotkit.cli.sweep:sweep",
+    "tune": "robotkit.cli.tune:tune",
     "encoder-memory": "robotkit.cli.memory:encoder_memory",
     "eval": "robotkit.cli.evaluate:evaluate_run",
     "export": "robotkit.cli.export:export",

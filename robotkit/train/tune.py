@@ -1,0 +1,339 @@
+"""``robotkit tune``: a hyperparameter search with Optuna (RL Zoo's way), trial by trial.
+
+Each trial is an ordinary ``robotkit train`` run directory with the settings Optuna's TPE
+sampler suggests from the ``--param`` ranges. While it trains, its evaluations (read from
+its ``metrics.csv``) are reported to Optuna, and a trial the pruner judges hopeless (by
+default the median rule: worse than the median of earlier trials at the same step) is
+stopped with a Ctrl-C, so it saves its checkpoint, and marked pruned. A trial's value is the
+mean of its last ``OBJECTIVE_EVALUATIONS`` evaluations: one evaluation's 10 episodes are
+noisy, and the last few say what the run ends with.
+
+The study lives in ``OUT/study.db`` (SQLite) and each trial's run in ``OUT/trial-<hash>``,
+named by its settings: rerunning the same command goes on with the study where it stopped,
+and a trial cut short by Ctrl-C is suggested again first and resumed from its checkpoint.
+Needs ``pip install 'robotkit[tune]'`` (optuna).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from robotkit.train.rundir import read_metrics
+
+OPTUNA_HINT = "pip install 'robotkit[tune]'"
+STUDY_FILE = "study.db"
+OBJECTIVE_EVALUATIONS = 3
+"""A trial's value: the mean of its last this many evaluations."""
+POLL_S = 1.0
+"""How often a running trial's ``metrics.csv`` is read for new evaluations."""
+STOP_GRACE_S = 300.0
+"""How long a pruned or interrupted trial may take to save its checkpoint."""
+RESERVED = frozenset({"seed", "steps", "run-dir", "algo", "resume", "quiet"})
+
+
+@dataclass(frozen=True)
+class Param:
+    """One searched trainer option: ``float``/``log``/``int`` over [low, high], or
+    ``choice`` among ``choices`` (passed as given)."""
+
+    name: str
+    kind: str
+    low: float = 0.0
+    high: float = 0.0
+    choices: tuple[str, ...] = ()
+
+    @classmethod
+    def parse(cls, text: str) -> Param:
+        """``learning-rate=log:1e-4:1e-3``, ``tau=0.002:0.02``, ``n-step=int:1:8`` or
+        ``exploration-noise=gaussian,pink``."""
+        name, _, spec = text.partition("=")
+        name = name.strip().removeprefix("--")
+        spec = spec.strip()
+        if not name or not spec:
+            raise ValueError(f"a --param is OPTION=RANGE; got {text!r}")
+        if name in RESERVED:
+            raise ValueError(f"{name} is the tuner's own; not a --param")
+        if ":" not in spec:
+            choices = tuple(dict.fromkeys(part.strip() for part in spec.split(",") if part.strip()))
+            if len(choices) < 2:
+                raise ValueError(
+                    f"--param {text!r}: a choice needs two values or more (a range is "
+                    "LOW:HIGH); give a fixed value as --option"
+                )
+            return cls(name, "choice", choices=choices)
+        parts = spec.split(":")
+        kind = parts.pop(0) if parts[0] in ("log", "int") else "float"
+        try:
+            low, high = (float(part) for part in parts)
+        except ValueError:
+            raise ValueError(
+                f"--param {text!r}: a range is LOW:HIGH, log:LOW:HIGH or int:LOW:HIGH"
+            ) from None
+        if not low < high or (kind == "log" and low <= 0):
+            raise ValueError(f"--param {text!r}: needs LOW < HIGH (and LOW > 0 for log)")
+        return cls(name, kind, low, high)
+
+    def suggest(self, trial: Any) -> str:
+        """Optuna's suggestion for this trial, as the option's command-line value."""
+        if self.kind == "choice":
+            return str(trial.suggest_categorical(self.name, list(self.choices)))
+        if self.kind == "int":
+            return str(trial.suggest_int(self.name, int(self.low), int(self.high)))
+        value = trial.suggest_float(self.name, self.low, self.high, log=self.kind == "log")
+        return f"{value:.6g}"
+
+    def example(self) -> str:
+        """A value in range, to check the option before any trial."""
+        if self.kind == "choice":
+            return self.choices[0]
+        return str(int(self.low)) if self.kind == "int" else f"{self.low:.6g}"
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """What a study searches: one task and algorithm, trials of ``steps`` each."""
+
+    robot: str
+    algo: str
+    steps: int
+    trials: int
+    params: tuple[Param, ...]
+    seed: int = 0
+    options: Mapping[str, str] = field(default_factory=dict)
+    """Trainer options every trial gets."""
+    pruner: str = "median"
+    prune_below: float | None = None
+    """Also prune a trial whose evaluation falls below this (Optuna's threshold rule)."""
+
+    def __post_init__(self) -> None:
+        if not self.params:
+            raise ValueError("a study needs at least one --param to search")
+        if self.trials < 1 or self.steps < 1:
+            raise ValueError("--trials and --steps must be at least 1")
+        clash = {p.name for p in self.params} & set(self.options)
+        if clash:
+            raise ValueError(f"{', '.join(sorted(clash))}: both a fixed option and a --param")
+        if self.pruner not in ("median", "none"):
+            raise ValueError(f"--pruner is median or none, got {self.pruner!r}")
+
+    def command(self, settings: Mapping[str, str], run_dir: Path, resume: bool) -> list[str]:
+        base = [sys.executable, "-m", "robotkit", "train", self.robot, "--algo", self.algo]
+        base += ["--steps", str(self.steps), "--run-dir", str(run_dir), "--quiet"]
+        if resume:
+            return [*base, "--resume"]
+        chosen = {**self.options, **settings}
+        options = [part for name, value in chosen.items() for part in (f"--{name}", value)]
+        return [*base, "--seed", str(self.seed), *options]
+
+
+def trial_folder(out: Path, settings: Mapping[str, str]) -> Path:
+    """The run directory of a trial with these settings (the same settings, the same one)."""
+    digest = hashlib.sha256(json.dumps(dict(sorted(settings.items()))).encode()).hexdigest()
+    return out / f"trial-{digest[:10]}"
+
+
+def trial_value(evaluations: Sequence[float]) -> float:
+    """The mean of the last :data:`OBJECTIVE_EVALUATIONS` evaluations."""
+    last = list(evaluations)[-OBJECTIVE_EVALUATIONS:]
+    return sum(last) / len(last) if last else math.nan
+
+
+def _evaluations(run_dir: Path) -> list[tuple[int, float]]:
+    rows = read_metrics(run_dir / "metrics.csv")
+    return [(int(r["steps"]), r["eval_mean"]) for r in rows if not math.isnan(r["eval_mean"])]
+
+
+def _stop(process: subprocess.Popen[str]) -> None:
+    """Ctrl-C the trial (it saves a checkpoint), then wait for it."""
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+def _follow(
+    process: subprocess.Popen[str], trial: Any, run_dir: Path, say: Callable[[str], None]
+) -> int:
+    """Report the running trial's evaluations as they come; stop it where the pruner says
+    (``optuna.TrialPruned``) or on Ctrl-C (re-raised once it saved its checkpoint). How
+    many it reported."""
+    import optuna
+
+    reported = 0
+    try:
+        while process.poll() is None:
+            time.sleep(POLL_S)
+            for step, mean in _evaluations(run_dir)[reported:]:
+                trial.report(mean, step)
+                reported += 1
+                if trial.should_prune():
+                    _stop(process)
+                    say(f"trial {trial.number} ({run_dir.name}) pruned at step {step:,}")
+                    raise optuna.TrialPruned(f"evaluation {mean:.1f} at step {step}")
+    except KeyboardInterrupt:
+        _stop(process)
+        raise
+    return reported
+
+
+def run_trial(spec: TuneSpec, trial: Any, out: Path, say: Callable[[str], None]) -> float:
+    """Train one Optuna trial, reporting its evaluations; its value (raises
+    ``optuna.TrialPruned`` when the pruner stops it, RuntimeError when training fails)."""
+    settings = {param.name: param.suggest(trial) for param in spec.params}
+    run_dir = trial_folder(out, settings)
+    trial.set_user_attr("run_dir", run_dir.name)
+    resume = (run_dir / "checkpoints" / "latest").is_file()
+    command = spec.command(settings, run_dir, resume)
+    log_path = run_dir.with_suffix(".log")  # the trial's stderr, beside its run
+    with log_path.open("a") as log:
+        process = subprocess.Popen(
+            command, stdout=subprocess.DEVNULL, stderr=log, text=True,
+            start_new_session=True,  # a Ctrl-C reaches it once, from here
+        )  # fmt: skip
+        reported = _follow(process, trial, run_dir, say)
+    if process.returncode != 0:
+        last = (log_path.read_text().strip().splitlines() or ["no message"])[-1]
+        raise RuntimeError(f"trial {trial.number} ({run_dir.name}) failed: {last}")
+    evaluations = _evaluations(run_dir)
+    for step, mean in evaluations[reported:]:  # those of its last second
+        trial.report(mean, step)
+    value = trial_value([mean for _, mean in evaluations])
+    say(f"trial {trial.number} ({run_dir.name}): {value:.1f}  {settings}")
+    return value
+
+
+def _pruner(spec: TuneSpec) -> Any:
+    import optuna
+
+    rules: list[Any] = []
+    if spec.pruner == "median":
+        # RL Zoo's rule: judge from the sixth trial on, after a third of the steps
+        median = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=spec.steps // 3)
+        rules.append(median)
+    if spec.prune_below is not None:
+        rules.append(optuna.pruners.ThresholdPruner(lower=spec.prune_below))
+    if not rules:
+        return optuna.pruners.NopPruner()
+    if len(rules) == 1:
+        return rules[0]
+
+    class AnyRule(optuna.pruners.BasePruner):
+        """Prunes where any of the rules would."""
+
+        def prune(self, study: Any, trial: Any) -> bool:
+            return any(rule.prune(study, trial) for rule in rules)
+
+    return AnyRule()
+
+
+def open_study(spec: TuneSpec, out: Path) -> Any:
+    """The study in ``out`` (made, or loaded to go on with)."""
+    try:
+        import optuna
+    except ImportError as error:
+        raise ImportError(f"robotkit tune needs optuna: {OPTUNA_HINT}") from error
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    out.mkdir(parents=True, exist_ok=True)
+    study = optuna.create_study(
+        study_name=f"{spec.robot}-{spec.algo}",
+        storage=f"sqlite:///{out / STUDY_FILE}",
+        load_if_exists=True,
+        direction="maximize",
+        sampler=optuna.samplers.TPESampler(seed=spec.seed),
+        pruner=_pruner(spec),
+    )
+    _enqueue_cut_short(study)
+    return study
+
+
+def _enqueue_cut_short(study: Any) -> None:
+    """A trial cut short (Ctrl-C, or a crash that left it running) is suggested again
+    first, once, unless a later trial already trained the same settings: it resumes its run
+    from its checkpoint."""
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    settled = {
+        trial.user_attrs.get("run_dir")
+        for trial in trials
+        if trial.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.WAITING)
+    }
+    for trial in trials:
+        cut_short = trial.state == TrialState.RUNNING or (
+            trial.state == TrialState.FAIL and trial.user_attrs.get("interrupted")
+        )
+        run_dir = trial.user_attrs.get("run_dir")
+        if cut_short and run_dir not in settled:
+            study.enqueue_trial(trial.params, user_attrs={"run_dir": run_dir})
+            settled.add(run_dir)
+
+
+def run_study(spec: TuneSpec, out: Path, say: Callable[[str], None], jobs: int = 1) -> Any:
+    """Run the study's remaining trials (``spec.trials`` in all, finished and pruned ones
+    counted); the study."""
+    import optuna
+
+    study = open_study(spec, out)
+    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    done = len(study.get_trials(deepcopy=False, states=finished))
+    remaining = spec.trials - done
+    if remaining <= 0:
+        say(f"the study in {out} has its {spec.trials} trials")
+        return study
+    say(f"{done} of {spec.trials} trials done; running {remaining} into {out}")
+
+    def objective(trial: Any) -> float:
+        try:
+            return run_trial(spec, trial, out, say)
+        except KeyboardInterrupt:
+            trial.set_user_attr("interrupted", True)
+            raise
+
+    study.optimize(objective, n_trials=remaining, n_jobs=jobs, catch=(RuntimeError,))
+    return study
+
+
+def study_table(study: Any) -> list[str]:
+    """The trials as a Markdown table, best first, and the best trial's settings."""
+    import optuna
+
+    trials = study.get_trials(deepcopy=False)
+    names = sorted({name for trial in trials for name in trial.params})
+    lines = [
+        "| trial | state | value | last step | " + " | ".join(names) + " | run |",
+        "|---|---|---|---|" + "---|" * len(names) + "---|",
+    ]
+
+    def order(trial: Any) -> tuple[int, float]:
+        complete = trial.state == optuna.trial.TrialState.COMPLETE
+        return (0 if complete else 1, -(trial.value if complete else -math.inf))
+
+    for trial in sorted(trials, key=order):
+        value = "—" if trial.value is None else f"{trial.value:,.1f}"
+        steps = max(trial.intermediate_values, default=0)
+        cells = [_shown(trial.params.get(name, "—")) for name in names]
+        lines.append(
+            f"| {trial.number} | {trial.state.name.lower()} | {value} | {steps:,} | "
+            + " | ".join(cells)
+            + f" | {trial.user_attrs.get('run_dir', '—')} |"
+        )
+    return lines
+
+
+def _shown(value: Any) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+__all__ = ["Param", "TuneSpec", "run_study", "study_table", "trial_folder", "trial_value"]
