@@ -437,3 +437,17 @@ def test_n_step_reaches_the_replay_and_the_run_record(tmp_path: Path) -> None:
     assert (trainer.replay.n_step, trainer.replay.gamma) == (3, 0.95)
     dones = trainer.replay.sample(64, np.random.default_rng(0)).dones.numpy()
     assert np.isclose(dones, 1 - 0.95**2).mean() > 0.9  # 3-step spans: γ³ at the bootstrap
+
+
+def test_updates_per_step_makes_that_many_updates_each_step(tmp_path: Path) -> None:
+    """200 steps after a 100-step warm-up at 3 updates a step: 3 x 101 updates (the warm-up's
+    last step updates too), inline and on the learner thread alike."""
+    for learner in ("inline", "thread"):
+        config = TrainConfig(
+            algo="td3", steps=300, warmup_steps=100, batch_size=32, hidden=(16, 16),
+            eval_interval=10_000, updates_per_step=3, learner=learner,
+        )  # fmt: skip
+        trainer = loop.Trainer(config, tmp_path / learner)
+        trainer.run_training()
+        assert trainer.agent.updates == 3 * 201, learner
+    assert config.resolved().planned_updates() == 3 * 200

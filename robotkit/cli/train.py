@@ -136,6 +136,13 @@ def _session_callbacks(
     help="One gradient update every this many env steps [1; DQN 10].",
 )
 @click.option(
+    "--updates-per-step",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Gradient updates each time they are due: an update-to-data ratio above 1, as "
+    "REDQ and DroQ use [1].",
+)
+@click.option(
     "--hidden", default=None, callback=hidden_sizes, help="Actor/critic widths [256,256]."
 )
 @click.option(

@@ -129,6 +129,7 @@ POSITIVE_FIELDS = (
     "update_every",
     "torch_threads",
     "n_step",
+    "updates_per_step",
 )
 """Count fields that must be at least 1 (None: resolved later)."""
 
@@ -198,6 +199,9 @@ class TrainConfig:
     paper) or the robot's (:data:`ROBOT_DEFAULTS`), others: 0 (as their authors)."""
     update_every: int | None = None
     """Env steps between gradient updates (1; DQN 10)."""
+    updates_per_step: int = 1
+    """Gradient updates each time they are due (``--updates-per-step``: the update-to-data
+    ratio of REDQ and DroQ, with ``update_every`` 1)."""
     buffer_size: int = 1_000_000
     """Replay capacity in transitions."""
     target_update_interval: int = 2_000
@@ -289,10 +293,11 @@ class TrainConfig:
         return updated
 
     def planned_updates(self) -> int:
-        """Gradient updates the run makes from its start: after the warm-up, one every
-        ``update_every`` steps (a resolved config's fields)."""
+        """Gradient updates the run makes from its start: after the warm-up,
+        ``updates_per_step`` every ``update_every`` steps (a resolved config's fields)."""
         assert self.warmup_steps is not None and self.update_every is not None
-        return max(0, self.steps - self.warmup_steps) // self.update_every
+        due = max(0, self.steps - self.warmup_steps) // self.update_every
+        return due * self.updates_per_step
 
     @property
     def task(self) -> Task:

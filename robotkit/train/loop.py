@@ -524,16 +524,18 @@ class Trainer:
         self._clock = None
 
     def _update(self) -> None:
-        """The gradient update due at this step, if one is (owed to the learner thread)."""
+        """The gradient updates due at this step, if any are (owed to the learner thread):
+        ``updates_per_step`` of them every ``update_every`` steps after the warm-up."""
         c = self.config
         assert c.warmup_steps is not None and c.batch_size is not None
         assert c.update_every is not None
         if self.step < max(c.warmup_steps, c.batch_size) or self.step % c.update_every:
             return
-        if self.learner is not None:
-            self.learner.owe(self.step)
-        else:
-            self.agent.update(self.replay.sample(c.batch_size, self.rng), self.step)
+        for _ in range(c.updates_per_step):
+            if self.learner is not None:
+                self.learner.owe(self.step)
+            else:
+                self.agent.update(self.replay.sample(c.batch_size, self.rng), self.step)
 
     def _end_episode(self, collector: Collector, info: dict[str, Any]) -> None:
         """Record the finished episode, evaluate on a robot if due, and start the next."""
