@@ -48,9 +48,11 @@ def calibration_dir() -> Path:
     return Path(platformdirs.user_data_dir("robotkit", appauthor=False)) / "calibration"
 
 
-def default_calibration_file(robot: str) -> Path:
-    """The file ``robotkit calibrate ROBOT`` writes and ``--show`` reads by default."""
-    return calibration_dir() / f"calibration-{robot}.json"
+def default_calibration_file(robot: str, board: str | None = None) -> Path:
+    """The file ``robotkit calibrate ROBOT`` writes and ``--show`` reads by default: one a
+    board, ``calibration-BOARD.json`` where the device names its board (an MQTT robot id:
+    two pendulums, two files), else ``calibration-ROBOT.json`` (a serial port names none)."""
+    return calibration_dir() / f"calibration-{board or robot}.json"
 
 
 def find_calibration_file(path: str | Path) -> Path:

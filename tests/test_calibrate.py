@@ -421,7 +421,7 @@ def test_the_file_goes_to_the_data_folder_not_the_working_directory(
     work.mkdir()
     monkeypatch.chdir(work)
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
-    expected = calibration_dir() / "calibration-pendulum.json"
+    expected = calibration_dir() / "calibration-pend.json"  # the board's MQTT robot id
     if sys.platform.startswith("linux"):
         assert expected == tmp_path / "data" / "robotkit" / "calibration" / expected.name
     output = _calibrate("pendulum", "--device", url, "--auto")
@@ -441,6 +441,8 @@ def test_the_file_goes_to_the_data_folder_not_the_working_directory(
     assert "saved mine.json\n" in explicit and (work / "mine.json").exists()
     expected.unlink()
     (work / "calibration-pendulum.json").write_text(explicit)  # where calibrate wrote before
+    saved.save(calibration_dir() / "calibration-pendulum.json")  # before one file per board
     shown = _calibrate("pendulum", "--device", url, "--show")
     assert f"in {expected}: no such file" in shown
     assert "calibration-pendulum.json in the working directory is an older calibrate's" in shown
+    assert "in the calibration folder (one file per robot) is an older calibrate's" in shown

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -157,8 +158,9 @@ def _twin_url(preset: str) -> str:
     "save",
     type=click.Path(dir_okay=False),
     default=None,
-    help="The host's calibration file  [default: calibration-ROBOT.json in the user's data "
-    "folder, e.g. ~/.local/share/robotkit/calibration/; the path is printed].",
+    help="The host's calibration file  [default: one a board in the user's data folder, "
+    "e.g. ~/.local/share/robotkit/calibration/: calibration-ID.json for an MQTT board's "
+    "robot id, calibration-ROBOT.json on a serial port; the path is printed].",
 )
 @click.option(
     "--samples",
@@ -190,7 +192,7 @@ def calibrate(
         find_calibration_file,
     )
 
-    host_file = str(save) if save else str(default_calibration_file(robot))
+    host_file = str(save) if save else str(default_calibration_file(robot, _board(device_url)))
     try:
         saved = CalibrationRecord.load(find_calibration_file(restore)) if restore else None
         if saved is not None and saved.robot != robot:
@@ -204,6 +206,18 @@ def calibrate(
         raise click.ClickException(str(error)) from None
     finally:
         device.close()
+
+
+def _board(device_url: str) -> str | None:
+    """The board a device URL names, if it names one: an MQTT URL's robot id."""
+    if not device_url.startswith(("mqtt://", "mqtts://")):
+        return None
+    from robotkit.devices.transports.mqtt import MqttAddress
+
+    try:
+        return MqttAddress.parse(device_url).robot_id
+    except ValueError:
+        return None  # opening the device says what is wrong with it
 
 
 def _open_board(robot: str, device_url: str, command: str = "calibrate") -> Any:
@@ -224,6 +238,23 @@ def _open_board(robot: str, device_url: str, command: str = "calibrate") -> Any:
     return device
 
 
+def _name_older_files(robot: str, host_file: Path) -> None:
+    """Where an older robotkit wrote the default file: the working directory (before the
+    data folder), or the folder's one file per robot (before one file per board)."""
+    from robotkit.calibration import calibration_dir, default_calibration_file
+
+    if host_file.parent != calibration_dir():
+        return  # a --file of the user's own
+    for older, where in (
+        (Path(f"calibration-{robot}.json"), "in the working directory"),
+        (default_calibration_file(robot), "in the calibration folder (one file per robot)"),
+    ):
+        if older != host_file and older.exists():
+            click.echo(
+                f"{older} {where} is an older calibrate's file: --show --file {older} reads it"
+            )
+
+
 def _calibrate_on(
     device: Any,
     robot: str,
@@ -233,10 +264,8 @@ def _calibrate_on(
     host_file: str,
     samples: int,
 ) -> None:
-    from pathlib import Path
-
     from robotkit.bringup import calibrate as procedures
-    from robotkit.calibration import CalibrationError, CalibrationRecord, default_calibration_file
+    from robotkit.calibration import CalibrationError, CalibrationRecord
 
     record = procedures.read_record(device, robot)
     click.echo(f"on the device: {_format(record)}")
@@ -248,13 +277,7 @@ def _calibrate_on(
                 click.echo(f"in {host_file}: unreadable ({error})")
         else:
             click.echo(f"in {host_file}: no such file")
-            old_place = Path(f"calibration-{robot}.json")
-            if Path(host_file) == default_calibration_file(robot) and old_place.exists():
-                # where calibrate wrote it before it had a data folder
-                click.echo(
-                    f"{old_place} in the working directory is an older calibrate's file: "
-                    f"--show --file {old_place} reads it"
-                )
+            _name_older_files(robot, Path(host_file))
         return
     if saved is not None:
         stored = procedures.restore(device, saved)
