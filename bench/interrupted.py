@@ -4,8 +4,9 @@
         --out /work/runs/interrupted
 
 Each seed trains twice on the in-process twin (``robotkit.train``, the kit's defaults): once
-clean, once with the device going silent every ``--fault-every`` env steps (a
-``DeviceTimeout`` raised by the training env, as a lost link raises it). The faulted run
+clean, once with the device going silent about every ``--fault-every`` env steps, at a drawn
+(seeded) point of an episode (a ``DeviceTimeout`` raised by the training env, as a lost link
+raises it). The faulted run
 rides through each fault as on a robot (``robotkit.train.link``: the cut episode kept in
 replay, nothing bootstrapped across the gap, the env reopened and reset). Prints the
 evaluations of both at the same steps, and the noise to judge their difference by: the
@@ -31,13 +32,22 @@ KINDS = ("clean", "faulted")
 
 
 class SilentEvery:
-    """A training env that goes silent at every ``every``-th env step of the run."""
+    """A training env that goes silent about every ``every`` env steps of the run, at a
+    drawn point of an episode (seeded): a fault every 5,000 steps exactly would always land
+    on a 500-step episode's last step and cut nothing short."""
 
     steps = 0
     """Env steps over every env of the run (reopened ones too)."""
+    next_fault = 0
+    rng = np.random.default_rng(0)
 
     def __init__(self, env: Any, every: int) -> None:
         self.env, self.every = env, every
+        if not SilentEvery.next_fault:
+            SilentEvery.next_fault = self._after(0)
+
+    def _after(self, step: int) -> int:
+        return step + self.every + int(SilentEvery.rng.integers(-self.every // 2, self.every // 2))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.env, name)
@@ -46,7 +56,8 @@ class SilentEvery:
         from robotkit.devices import DeviceTimeout
 
         SilentEvery.steps += 1
-        if SilentEvery.steps % self.every == 0:
+        if SilentEvery.steps >= SilentEvery.next_fault:
+            SilentEvery.next_fault = self._after(SilentEvery.steps)
             raise DeviceTimeout(f"silent at env step {SilentEvery.steps} (bench/interrupted.py)")
         return self.env.step(action)
 
@@ -54,6 +65,7 @@ class SilentEvery:
 def train_worker(kind: str, seed: int, args: argparse.Namespace, folder: Path) -> None:
     """One run in this process; its summary.json into ``folder``."""
     from robotkit.train import TrainConfig, loop
+    from robotkit.train.rundir import RunDir
 
     if kind == "faulted":
         real_make_env, opened = loop.make_env, [0]
@@ -75,7 +87,11 @@ def train_worker(kind: str, seed: int, args: argparse.Namespace, folder: Path) -
         torch_threads=1,
     )
     started = time.perf_counter()
-    trainer = loop.Trainer(config, folder / "run")
+    resume = (folder / "run" / "config.json").is_file()  # a worker cut off before: go on
+    if resume:
+        config = RunDir.open(folder / "run").config
+    SilentEvery.rng = np.random.default_rng(seed)
+    trainer = loop.Trainer(config, folder / "run", resume=resume)
     result = trainer.run_training()
     summary = {
         "kind": kind,
@@ -140,7 +156,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     parser.add_argument("--steps", type=int, default=80_000)
-    parser.add_argument("--fault-every", type=int, default=5_000)
+    parser.add_argument("--fault-every", type=int, default=5_000, help="mean env steps apart")
     parser.add_argument("--eval-interval", type=int, default=10_000)
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("runs/interrupted"))

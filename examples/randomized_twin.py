@@ -7,6 +7,7 @@
 ``info["randomized"]``, so a run can be analysed by them.
 """
 
+import math
 import tempfile
 from pathlib import Path
 
@@ -72,9 +73,10 @@ run_dir = Path(tempfile.mkdtemp()) / "run"
 config = TrainConfig(algo="td3", steps=1_500, warmup_steps=500, device="twin://randomized")
 train(config, run_dir)
 run_folder = RunDir.open(run_dir)
-returns = {row["steps"]: row["episode_return"] for row in run_folder.read_metrics()}
+episodes = [row for row in run_folder.read_metrics() if not math.isnan(row["episode_return"])]
+returns = {row["episode"]: row["episode_return"] for row in episodes}  # not evaluations
 for row in run_folder.read_draws():
     print(
-        f"  training episode {row['episode']:.0f}: return {returns[row['steps']]:8.1f}, "
+        f"  training episode {row['episode']:.0f}: return {returns[row['episode']]:8.1f}, "
         f"servo torque x{row['servo_torque']:.2f}, latency x{row['action_latency_s']:.2f}"
     )

@@ -143,7 +143,15 @@ def test_report_on_devices_scores_each_runs_best_policy_per_device(
     assert "/2 upright)" in row.split(" | ")[4]
 
 
-def test_report_on_a_device_that_does_not_exist_names_it_after_the_table(sweep: Path) -> None:
-    done = CliRunner().invoke(main, ["report", str(sweep), "--device", "twin://nosuch"])
-    assert done.exit_code != 0 and "Traceback" not in done.output
-    assert "| task | algorithm |" in done.output and "nosuch" in done.output.splitlines()[-1]
+def test_a_device_a_run_cannot_be_scored_on_leaves_its_cells_empty_and_says_why(
+    sweep: Path, tmp_path: Path
+) -> None:
+    done = CliRunner().invoke(
+        main,
+        ["report", str(sweep), "--device", "twin://nosuch", "--device", "twin",
+         "--episodes", "1", "-o", str(tmp_path / "table.md")],
+    )  # fmt: skip
+    assert done.exit_code == 0 and "Traceback" not in done.output
+    assert done.output.count("on twin://nosuch left out: ") == 3  # each run says why
+    matrix = (tmp_path / "table.md").read_text().split("on `twin://nosuch`")[1]
+    assert "| 2 | — | -" in matrix  # no score on the unknown twin, scores on the real one

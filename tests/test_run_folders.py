@@ -300,3 +300,27 @@ def test_a_run_from_before_the_fault_columns_resumes_with_its_rows(run_copy: Pat
     assert path.read_text().splitlines()[0].split(",") == list(METRIC_FIELDS)
     assert [row["eval_mean"] for row in rows][: len(before)] == pytest.approx(before, nan_ok=True)
     assert rows[-1]["steps"] == 400
+
+
+def test_a_resume_drops_the_faults_a_cut_off_session_logged_past_its_checkpoint(
+    run_copy: Path,
+) -> None:
+    """faults.csv goes back to the checkpoint with metrics.csv, so the resumed run's count
+    of faults ridden through is that of the state it resumes (a half-written row goes too)."""
+    from robotkit.train.link import DeviceLink
+
+    (run_copy / "faults.csv").write_text(
+        "steps,time_s,downtime_s,tries,outcome,error\n"
+        "150,1.0,2.5,1,resumed,no observation for 0.5 s\n"
+        "350,9.0,4.0,2,resumed,no observation for 0.5 s\n"
+        "360,9.5,1.0"
+    )
+    code, output = resume(run_copy)
+    assert code == 0, output
+    lines = (run_copy / "faults.csv").read_text().splitlines()
+    assert lines == [
+        "steps,time_s,downtime_s,tries,outcome,error",
+        "150,1.0,2.5,1,resumed,no observation for 0.5 s",
+    ]
+    link = DeviceLink(lambda: None, 1.0, run_copy / "faults.csv")  # type: ignore[arg-type,return-value]
+    assert (link.faults, link.downtime_s) == (1, 2.5)

@@ -127,3 +127,18 @@ def test_saving_into_a_folder_that_holds_files_is_refused_before_any_episode(
     assert done.exit_code != 0 and "is not an empty folder" in done.output
     assert "episode 0" not in done.output
     assert sorted(p.name for p in (tmp_path / "taken").iterdir()) == ["notes.txt"]
+
+
+def test_an_episode_of_other_widths_is_named(recorded: Path, tmp_path: Path) -> None:
+    """A file whose observations are not the pendulum's six (edited, or from another kit)."""
+    odd = tmp_path / "odd"
+    shutil.copytree(recorded, odd)
+    episode = next(read_transitions(odd).episodes())
+    np.savez(
+        odd / "episode_0000.npz",
+        observations=episode.observations[:, :5], actions=episode.actions,
+        rewards=episode.rewards, terminated=episode.terminated,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match=r"episode_0000.npz holds \(5,\) observations"):
+        loop.Trainer(tiny(odd), tmp_path / "run")
+    assert not (tmp_path / "run").exists()

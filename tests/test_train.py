@@ -440,8 +440,8 @@ def test_n_step_reaches_the_replay_and_the_run_record(tmp_path: Path) -> None:
 
 
 def test_updates_per_step_makes_that_many_updates_each_step(tmp_path: Path) -> None:
-    """200 steps after a 100-step warm-up at 3 updates a step: 3 x 101 updates (the warm-up's
-    last step updates too), inline and on the learner thread alike."""
+    """Steps 100 to 300 at 3 updates a step: 3 x 201 updates (the warm-up's last step
+    updates too), inline and on the learner thread alike, as the config plans them."""
     for learner in ("inline", "thread"):
         config = TrainConfig(
             algo="td3", steps=300, warmup_steps=100, batch_size=32, hidden=(16, 16),
@@ -450,4 +450,6 @@ def test_updates_per_step_makes_that_many_updates_each_step(tmp_path: Path) -> N
         trainer = loop.Trainer(config, tmp_path / learner)
         trainer.run_training()
         assert trainer.agent.updates == 3 * 201, learner
-    assert config.resolved().planned_updates() == 3 * 200
+    assert config.resolved().planned_updates() == 3 * 201
+    every_ten = dataclasses.replace(config, update_every=10, warmup_steps=95).resolved()
+    assert every_ten.planned_updates() == 3 * len(range(100, 301, 10))

@@ -18,7 +18,7 @@ optuna = pytest.importorskip("optuna")
 
 from robotkit.cli import main  # noqa: E402
 from robotkit.train.rundir import RunDir  # noqa: E402
-from robotkit.train.tune import trial_value  # noqa: E402
+from robotkit.train.tune import Param, trial_value  # noqa: E402
 
 TINY = [
     "--option", "warmup-steps=100", "--option", "batch-size=32", "--option", "hidden=16,16",
@@ -26,10 +26,10 @@ TINY = [
 ]  # fmt: skip
 
 
-def tune(out: Path, *more: str) -> tuple[int, str]:
+def tune(out: Path, *more: str, steps: int = 600) -> tuple[int, str]:
     done = CliRunner().invoke(
         main,
-        ["tune", "pendulum", "--algo", "td3", "--steps", "600", "--param",
+        ["tune", "pendulum", "--algo", "td3", "--steps", str(steps), "--param",
          "learning-rate=log:1e-4:1e-3", *TINY, "--out", str(out), *more],
     )  # fmt: skip
     assert "Traceback" not in done.output
@@ -42,7 +42,7 @@ def runs(out: Path) -> list[Path]:
 
 
 def study(out: Path) -> optuna.Study:
-    return optuna.load_study(study_name="pendulum-td3", storage=f"sqlite:///{out / 'study.db'}")
+    return optuna.load_study(study_name="robotkit", storage=f"sqlite:///{out / 'study.db'}")
 
 
 def test_each_trial_is_a_run_with_its_settings_and_its_last_evaluations_as_value(
@@ -63,7 +63,11 @@ def test_each_trial_is_a_run_with_its_settings_and_its_last_evaluations_as_value
     # the same command again: the study has its trials, nothing new is trained
     code, output = tune(tmp_path / "study", "--trials", "2")
     assert code == 0 and "has its 2 trials" in output
-    assert len(runs(tmp_path / "study")) == 2
+    assert [path.name for path in runs(tmp_path / "study")] == ["trial-0000", "trial-0001"]
+    # other settings into the same folder: refused, the study as it was
+    code, output = tune(tmp_path / "study", "--trials", "3", "--seed", "4")
+    assert code != 0 and "holds a study of other settings (seed 0 there, 4 given)" in output
+    assert len(study(tmp_path / "study").trials) == 2
 
 
 def test_a_trial_below_the_threshold_is_stopped_with_its_checkpoint(tmp_path: Path) -> None:
@@ -78,6 +82,14 @@ def test_a_trial_below_the_threshold_is_stopped_with_its_checkpoint(tmp_path: Pa
     assert 200 <= int(run.checkpoint_path().name.removeprefix("step_")) < 600
 
 
+def test_a_param_is_a_numeric_range_or_a_list_of_choices() -> None:
+    assert Param.parse("learning-rate=log:1e-4:1e-3") == Param("learning-rate", "log", 1e-4, 1e-3)
+    assert Param.parse("--tau=0.002:0.02") == Param("tau", "float", 0.002, 0.02)
+    assert Param.parse("n-step=int:1:8") == Param("n-step", "int", 1, 8)
+    device = Param.parse("device=twin,twin://randomized,twin://hardware")
+    assert device.kind == "choice" and device.choices[1] == "twin://randomized"
+
+
 @pytest.mark.parametrize(
     ("param", "message"),
     [
@@ -86,6 +98,7 @@ def test_a_trial_below_the_threshold_is_stopped_with_its_checkpoint(tmp_path: Pa
         ("learning-rate=1e-3:x", "a range is LOW:HIGH"),
         ("steps=int:1:5", "steps is the tuner's own"),
         ("no-such-option=1,2", "No such option"),
+        ("gamma=0.9:", "a range is LOW:HIGH"),
     ],
 )
 def test_a_bad_param_is_one_line_before_any_trial(tmp_path: Path, param: str, message: str) -> None:
@@ -115,9 +128,47 @@ def test_a_study_cut_short_by_ctrl_c_resumes_the_same_trial(tmp_path: Path) -> N
     assert process.returncode == 130, stderr
     (folder,) = runs(out)
     stopped_at = RunDir.open(folder).checkpoint_path().name
-    code, output = tune(out, "--trials", "1")  # the first command's study, --steps 600 here
+    code, output = tune(out, "--trials", "1", "--option", "checkpoint-interval=200", steps=2000)
     assert code == 0, output
     trials = study(out).trials
     assert [t.state.name for t in trials] == ["FAIL", "COMPLETE"]
     assert trials[1].params == trials[0].params and runs(out) == [folder]
     assert RunDir.open(folder).checkpoint_path().name >= stopped_at
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--option", "steps=5"], "steps: the tuner's own, not an --option"),
+        (["--option", "eval-interval=5000"], "shorter than the evaluation interval (5,000)"),
+    ],
+)
+def test_options_the_tuner_owns_or_trials_without_evaluations_are_refused(
+    tmp_path: Path, arguments: list[str], message: str
+) -> None:
+    code, output = tune(tmp_path / "study", "--trials", "1", *arguments)
+    assert code != 0 and message in output and not runs(tmp_path / "study")
+
+
+@pytest.mark.slow  # about 40 s
+def test_ctrl_c_with_two_jobs_stops_both_trials_at_their_checkpoints(tmp_path: Path) -> None:
+    """The trials run in sessions of their own, on two threads: the tuner passes its Ctrl-C
+    to both and returns when they have saved, not when they would have finished."""
+    out = tmp_path / "study"
+    command = [sys.executable, "-m", "robotkit", "tune", "pendulum", "--algo", "td3",
+               "--steps", "20000", "--trials", "2", "--jobs", "2",
+               "--param", "learning-rate=log:1e-4:1e-3", *TINY,
+               "--option", "checkpoint-interval=200", "--out", str(out)]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while len(list(out.glob("trial-*/checkpoints/latest"))) < 2:
+        assert time.monotonic() < deadline and process.poll() is None
+        time.sleep(0.2)
+    os.kill(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)  # 20k steps each would take minutes
+    assert process.returncode == 130, stderr
+    trials = study(out).trials
+    assert [t.state.name for t in trials] == ["FAIL", "FAIL"]
+    assert all(t.user_attrs.get("interrupted") for t in trials)
+    for folder in runs(out):
+        assert int(RunDir.open(folder).checkpoint_path().name.removeprefix("step_")) < 20_000

@@ -136,19 +136,29 @@ def transfer_matrix(
     for row in rows:
         scores: dict[str, list[DeviceScore]] = {device: [] for device in devices}
         for curve in row.runs:
-            run = RunDir.open(curve.path)
-            policy = run.load_policy(checkpoint)
+            try:
+                run = RunDir.open(curve.path)
+                policy = run.load_policy(checkpoint)
+            except (ValueError, OSError) as error:
+                _cannot_score(curve.path, "any device", error)
+                continue
             first_seed = run.config.seed + EVAL_SEED_OFFSET
             for device in devices:
                 try:
                     score = score_on_device(run.config, policy, device, episodes, first_seed)
-                except DeviceError as error:
-                    raise click.ClickException(f"{device}: {error}") from error
+                except (ValueError, OSError, DeviceError) as error:  # a cell, not the table
+                    _cannot_score(curve.path, device, error)
+                    continue
                 scores[device].append(score)
                 click.echo(f"{curve.path} on {device}: {seeds_cell([score])}", err=True)
-        transfer.append(TransferRow(row.task, row.label, scores))
+        transfer.append(TransferRow(row.task, row.label, scores, seeds=row.seeds))
     heading = (
         f"Each run's `{checkpoint}` policy, {episodes} episodes per device (the first reset "
         "seeded as the run's evaluations), mean ± std over seeds:"
     )
     return "\n".join([heading, "", *transfer_table(transfer, devices)])
+
+
+def _cannot_score(run_path: Path, device: str, error: BaseException) -> None:
+    reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+    click.echo(f"warning: {run_path} on {device} left out: {reason}", err=True)

@@ -79,11 +79,16 @@ class TransferRow:
     task: str
     label: str
     scores: Mapping[str, Sequence[DeviceScore]]
+    seeds: int
+    """The row's runs; a device whose cell holds fewer could not score the others."""
 
 
-def seeds_cell(scores: Sequence[DeviceScore]) -> str:
+def seeds_cell(scores: Sequence[DeviceScore], seeds: int | None = None) -> str:
     """The seeds' scores on one device: the mean ± std over seeds of each seed's mean
-    return, and the episodes that ended upright (or the mean distance walked)."""
+    return, and the episodes that ended upright (or the mean distance walked); with
+    ``seeds``, how many of them there are where some could not be scored."""
+    if not scores:
+        return "—"
     means = [statistics.fmean(e.episode_return for e in score.episodes) for score in scores]
     episodes = [episode for score in scores for episode in score.episodes]
     upright = [e.upright for e in episodes if e.upright is not None]
@@ -93,6 +98,8 @@ def seeds_cell(scores: Sequence[DeviceScore]) -> str:
         cell += f" ({sum(upright)}/{len(upright)} upright)"
     if distances:
         cell += f" ({statistics.fmean(distances):.2f} m)"
+    if seeds is not None and len(scores) < seeds:
+        cell += f" ({len(scores)} of {seeds} seeds)"
     return cell
 
 
@@ -101,7 +108,6 @@ def transfer_table(rows: Sequence[TransferRow], devices: Sequence[str]) -> list[
     header = ["task", "algorithm", "seeds", *(f"on `{device}`" for device in devices)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
-        seeds = len(next(iter(row.scores.values()), ()))
-        cells = [seeds_cell(row.scores[device]) for device in devices]
-        lines.append("| " + " | ".join([row.task, row.label, str(seeds), *cells]) + " |")
+        cells = [seeds_cell(row.scores[device], row.seeds) for device in devices]
+        lines.append("| " + " | ".join([row.task, row.label, str(row.seeds), *cells]) + " |")
     return lines

@@ -85,6 +85,7 @@ def tune(
             pruner=pruner, prune_below=prune_below,
         )  # fmt: skip
         _check_options(spec, out)
+        _check_evaluations(spec)
         study = run_study(spec, out, say=lambda line: click.echo(line, err=True), jobs=jobs)
     except KeyboardInterrupt as interrupt:
         raise Interrupted(
@@ -108,3 +109,16 @@ def _check_options(spec: TuneSpec, out: Path) -> None:
         train.main([*arguments, "--dry-run"], prog_name="robotkit train", standalone_mode=False)
     except click.ClickException as error:
         raise click.ClickException(f"{error.format_message()}; no trial was started") from error
+
+
+def _check_evaluations(spec: TuneSpec) -> None:
+    """A trial shorter than one evaluation interval would have no value to report."""
+    from robotkit.train.config import TrainConfig
+
+    interval = int(spec.options.get("eval-interval", TrainConfig.eval_interval))
+    if spec.steps < interval:
+        raise ValueError(
+            f"--steps {spec.steps:,} is shorter than the evaluation interval ({interval:,}): "
+            "a trial would have no evaluation to be judged by; give more --steps or "
+            "--option eval-interval=N"
+        )

@@ -293,10 +293,14 @@ class TrainConfig:
         return updated
 
     def planned_updates(self) -> int:
-        """Gradient updates the run makes from its start: after the warm-up,
-        ``updates_per_step`` every ``update_every`` steps (a resolved config's fields)."""
+        """Gradient updates the run makes from its start: ``updates_per_step`` at each step
+        from the warm-up's last on (and the batch's size) that ``update_every`` divides,
+        as the loop makes them (a resolved config's fields)."""
         assert self.warmup_steps is not None and self.update_every is not None
-        due = max(0, self.steps - self.warmup_steps) // self.update_every
+        assert self.batch_size is not None
+        every = self.update_every
+        first = -(-max(self.warmup_steps, self.batch_size) // every) * every
+        due = len(range(first, self.steps + 1, every))
         return due * self.updates_per_step
 
     @property

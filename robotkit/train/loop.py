@@ -55,12 +55,9 @@ from robotkit.train.plan import RunPlan, plan_run
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import flush_denormals, tune_allocator
-from robotkit.transitions import is_transitions_folder, read_transitions
+from robotkit.transitions import RecordedEpisode, is_transitions_folder, read_transitions
 
 log = logging.getLogger(__name__)
-
-FAULT_LOG = "faults.csv"
-"""The run directory's log of device faults (``robotkit.train.link``)."""
 
 
 @dataclass(frozen=True)
@@ -338,7 +335,8 @@ class Trainer:
         stepper = self.policy.encoder.numpy_stepper()
         mean, std = self.policy.obs_mean.numpy(), self.policy.obs_std.numpy()
         added = 0
-        for episode in recorded.episodes():
+        for path, episode in zip(recorded.files, recorded.episodes(), strict=True):
+            self._check_recorded_widths(path, episode)
             observations = (episode.observations - mean) / std
             feature, state = stepper.step(observations[0], stepper.initial_state())
             self.replay.start_episode(feature)
@@ -355,6 +353,18 @@ class Trainer:
                 self.replay.add(action, float(episode.rewards[t]), terminated, feature, end)
             added += episode.steps
         log.info("seeded the replay with %d transitions from %s", added, folder)
+
+    def _check_recorded_widths(self, path: Path, episode: RecordedEpisode) -> None:
+        """ValueError naming ``path`` where its observations or actions are not this robot's."""
+        observation_dim = len(self.policy.obs_mean)
+        action_width = 1 if self.info.discrete else self.policy.action_dim
+        actions = episode.actions.reshape(episode.steps, -1)
+        if episode.observations.shape[1:] != (observation_dim,) or actions.shape[1] != action_width:
+            raise ValueError(
+                f"{path} holds {episode.observations.shape[1:]} observations and "
+                f"{actions.shape[1]}-wide actions; {self.config.robot} has {observation_dim} and "
+                f"{action_width}"
+            )
 
     def _restore(self, folder: Path) -> None:
         """Continue from the (checked, ``RunDir.intact_checkpoint``) checkpoint in
@@ -418,7 +428,7 @@ class Trainer:
         )
         self._handlers = (self._evaluations, Checkpoints(), *progress)
         with self._discarded_if_it_fails():  # a device that cannot be opened, a bad callback
-            link = DeviceLink(lambda: make_env(c), c.device_patience_s, self.run.path / FAULT_LOG)
+            link = DeviceLink(lambda: make_env(c), c.device_patience_s, self.run.faults_path)
             self.link = link
             try:
                 for callback in (*self.callbacks, *self._handlers):

@@ -31,6 +31,7 @@ leave it from a step past ``latest``: it is still a policy that was evaluated.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -94,6 +95,7 @@ class RunDir:
     def __init__(self, path: Path, config: TrainConfig) -> None:
         self.path = path
         self.config = config
+        self._unknown_draws_said: set[str] = set()
 
     @property
     def name(self) -> str:
@@ -372,12 +374,20 @@ class RunDir:
         """Every complete row of ``metrics.csv`` as floats (NaN for empty cells)."""
         return read_metrics(self.metrics_path)
 
+    @property
+    def faults_path(self) -> Path:
+        """The log of device faults (``robotkit.train.link``)."""
+        return self.path / "faults.csv"
+
     def truncate_metrics(self, last_step: int) -> None:
         """Drop rows after ``last_step`` (and any half-written line) before a resume, in
-        ``metrics.csv`` and ``draws.csv``."""
+        ``metrics.csv``, ``draws.csv`` and ``faults.csv``: the resumed run goes on from its
+        checkpoint, and its counts of faults with it."""
         _truncate(self.metrics_path, METRIC_FIELDS, last_step)
         if self.draws_path.is_file():
             _truncate(self.draws_path, _header(self.draws_path), last_step)
+        if self.faults_path.is_file():
+            _truncate_log(self.faults_path, last_step)
 
     # -- domain randomisation --------------------------------------------------------------
 
@@ -395,9 +405,10 @@ class RunDir:
             atomic_write_text(path, _csv_line(header))
         else:
             header = _header(path)
-        unknown = sorted(set(draws) - set(header))
-        if unknown:
+        unknown = sorted(set(draws) - set(header) - self._unknown_draws_said)
+        if unknown:  # said once a session, not every episode
             log.warning("%s has no column for the draws %s: left out", path, ", ".join(unknown))
+            self._unknown_draws_said.update(unknown)
         row = {"steps": step, "episode": episode, **draws}
         with path.open("a", newline="") as handle:
             handle.write(_csv_line([_format(row.get(name)) for name in header]))
@@ -449,6 +460,21 @@ def _truncate(path: Path, columns: Sequence[str], last_step: int) -> None:
     # a run begun before a column existed has no value for it
     lines = [_csv_line([_format(row.get(name)) for name in columns]) for row in rows]
     atomic_write_text(path, _csv_line(columns) + "".join(lines))
+
+
+def _truncate_log(path: Path, last_step: int) -> None:
+    """Rewrite a CSV log whose first column is the step (text in its other columns) with
+    its header and the complete rows up to ``last_step``."""
+    with path.open(newline="") as handle:
+        rows = list(csv.reader(handle))
+    if not rows:
+        return
+    header, kept = rows[0], []
+    for row in rows[1:]:
+        with contextlib.suppress(ValueError, IndexError):
+            if len(row) == len(header) and int(row[0]) <= last_step:
+                kept.append(row)
+    atomic_write_text(path, "".join(_csv_line(row) for row in [header, *kept]))
 
 
 def _format(value: Any) -> str:
