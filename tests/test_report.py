@@ -143,6 +143,7 @@ def test_report_on_devices_scores_each_runs_best_policy_per_device(
     assert "/2 upright)" in row.split(" | ")[4]
 
 
+@pytest.mark.slow  # about 15 s
 def test_a_device_a_run_cannot_be_scored_on_leaves_its_cells_empty_and_says_why(
     sweep: Path, tmp_path: Path
 ) -> None:

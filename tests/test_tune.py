@@ -70,6 +70,7 @@ def test_each_trial_is_a_run_with_its_settings_and_its_last_evaluations_as_value
     assert len(study(tmp_path / "study").trials) == 2
 
 
+@pytest.mark.slow  # about 10 s
 def test_a_trial_below_the_threshold_is_stopped_with_its_checkpoint(tmp_path: Path) -> None:
     """Every pendulum return is negative: --prune-below 0 stops the trial at its first
     evaluation (step 200), by a Ctrl-C, so its run keeps a checkpoint to resume from."""
