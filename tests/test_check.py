@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -242,7 +243,10 @@ def test_the_spin_limit_still_fails_a_board_that_ignores_it_in_real_time(
     """The reported speed is past the limit and SPIN is not raised: late tick or not."""
     item = _spin_item(mosquitto, late=1, spin_limit_rev_s=1e3)
     assert item.passed is False
-    assert item.figures.startswith("SPIN False at -11.7 rev/s reported"), item.figures
+    # the speed the board derives depends on when its ticks came (real time): past the limit
+    pattern = r"SPIN False at (-?[\d.]+) rev/s reported on .*\(limit 2 rev/s\)"
+    reported = re.fullmatch(pattern, item.figures)
+    assert reported is not None and abs(float(reported[1])) > 2.0, item.figures
 
 
 @pytest.mark.slow

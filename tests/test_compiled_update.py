@@ -236,7 +236,7 @@ def test_compile_auto_times_both_forms_in_the_run_and_keeps_one(
     kept = "compiled" if probed.compiled else "eager"
     assert lines[1].endswith(f"the updates run {kept}" + ("" if probed.compiled else
                              " (compiling did not gain here)"))  # fmt: skip
-    eager_step = probed._critic_step is probed.steps.critic_step
+    eager_step = probed._critic_step == probed.steps.critic_step  # bound methods: ==, not is
     assert eager_step is not probed.compiled
     # whichever form ran which update, it is the same training (compiled's tolerance)
     for mine, theirs in zip(_state(probed), _state(eager), strict=True):

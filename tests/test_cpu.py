@@ -85,10 +85,10 @@ def test_compile_auto_follows_the_precision_and_the_compiler(
 @pytest.mark.parametrize(
     ("steps", "warmup_steps", "update_every", "expected"),
     [
-        (200_000, 25_000, 1, None),  # 175k updates: worth a probe
-        (74_999, 25_000, 1, False),  # 49,999 updates: a compile would not pay back
-        (75_000, 25_000, 1, None),  # the threshold itself
-        (200_000, 25_000, 4, False),  # one update every 4 steps: 43,750
+        (200_000, 25_000, 1, None),  # 175,001 updates: worth a probe
+        (74_998, 25_000, 1, False),  # 49,999 updates (steps 25,000 to 74,998): not paid back
+        (74_999, 25_000, 1, None),  # 50,000: the threshold itself
+        (200_000, 25_000, 4, False),  # one update every 4 steps: 43,751
     ],
 )
 def test_compile_auto_probes_only_runs_long_enough_to_pay_back_a_compile(
