@@ -365,10 +365,8 @@ class RunDir:
         if unknown:
             raise KeyError(f"unknown metrics columns: {sorted(unknown)}")
         values = [_format(row.get(name)) for name in METRIC_FIELDS]
-        buffer = io.StringIO()
-        csv.writer(buffer).writerow(values)
         with self.metrics_path.open("a", newline="") as handle:
-            handle.write(buffer.getvalue())
+            handle.write(_csv_line(values))
 
     def read_metrics(self) -> list[dict[str, float]]:
         """Every complete row of ``metrics.csv`` as floats (NaN for empty cells)."""

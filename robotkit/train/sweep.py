@@ -223,14 +223,21 @@ def _train(command: list[str]) -> tuple[int, str]:
     try:
         _, stderr = process.communicate()
     except KeyboardInterrupt:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.communicate(timeout=INTERRUPT_GRACE_S)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        stop_trial(process)
         raise
     return process.returncode, stderr
+
+
+def stop_trial(process: subprocess.Popen[str]) -> None:
+    """Ctrl-C a trial's ``robotkit train`` (it saves its checkpoint) and wait for it; kill
+    it if it has not stopped within :data:`INTERRUPT_GRACE_S` (``sweep`` and ``tune``)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        process.communicate(timeout=INTERRUPT_GRACE_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
 
 
 def _ray(address: str | None, cpus: int | None) -> Any:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from robotkit.train.rundir import read_metrics
+from robotkit.train.sweep import stop_trial
 
 OPTUNA_HINT = "pip install 'robotkit[tune]'"
 STUDY_FILE = "study.db"
@@ -39,8 +40,6 @@ OBJECTIVE_EVALUATIONS = 3
 """A trial's value: the mean of its last this many evaluations."""
 POLL_S = 1.0
 """How often a running trial's ``metrics.csv`` is read for new evaluations."""
-STOP_GRACE_S = 300.0
-"""How long a pruned or interrupted trial may take to save its checkpoint."""
 RESERVED = frozenset({"seed", "steps", "run-dir", "algo", "resume", "quiet", "dry-run"})
 """Trainer options the tuner sets itself: neither a --param nor an --option."""
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -206,18 +205,7 @@ class LiveTrials:
         with self.lock:
             running = list(self.processes)
         for process in running:
-            _stop(process)
-
-
-def _stop(process: subprocess.Popen[str]) -> None:
-    """Ctrl-C the trial (it saves a checkpoint), then wait for it."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-    try:
-        process.wait(timeout=STOP_GRACE_S)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
+            stop_trial(process)
 
 
 def _follow(
@@ -234,7 +222,7 @@ def _follow(
             trial.report(mean, step)
             reported += 1
             if trial.should_prune():
-                _stop(process)
+                stop_trial(process)
                 say(f"trial {trial.number} ({run_dir.name}) pruned at step {step:,}")
                 raise optuna.TrialPruned(f"evaluation {mean:.1f} at step {step}")
     return reported
