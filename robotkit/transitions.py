@@ -20,8 +20,6 @@ leaves its finished episodes readable. Numpy only: no torch.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -30,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from robotkit.atomic import atomic_write_text
+from robotkit.atomic import atomic_write, atomic_write_text
 
 META_FILE = "transitions.json"
 FORMAT_VERSION = 1
@@ -88,20 +86,19 @@ class TransitionRecorder:
             self.folder.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.folder / META_FILE, json.dumps(self.meta, indent=1) + "\n")
         path = self.folder / f"episode_{self.episodes:04d}.npz"
-        handle, staging = tempfile.mkstemp(prefix=".episode-", suffix=".npz", dir=self.folder)
-        try:
-            with os.fdopen(handle, "wb") as file:
-                np.savez(
-                    file,
-                    observations=np.stack(self._observations),
-                    actions=np.asarray(self._actions),
-                    rewards=np.asarray(self._rewards, np.float32),
-                    terminated=np.asarray(self._terminated, bool),
-                )
-            Path(staging).replace(path)
-        except BaseException:
-            Path(staging).unlink(missing_ok=True)
-            raise
+        observations, actions = np.stack(self._observations), np.asarray(self._actions)
+        rewards = np.asarray(self._rewards, np.float32)
+        terminated = np.asarray(self._terminated, bool)
+        atomic_write(
+            path,
+            lambda temporary: np.savez(
+                temporary,
+                observations=observations,
+                actions=actions,
+                rewards=rewards,
+                terminated=terminated,
+            ),
+        )
         self.episodes += 1
         return path
 
