@@ -96,6 +96,7 @@ class RunDir:
         self.path = path
         self.config = config
         self._unknown_draws_said: set[str] = set()
+        self._draws_header: tuple[str, ...] | None = None
 
     @property
     def name(self) -> str:
@@ -398,11 +399,11 @@ class RunDir:
         of ``draws.csv``: ``steps, episode`` and a column per draw, those of its first row.
         A draw that column has not (a resume on another realism) is left out, and said."""
         path = self.draws_path
-        if not path.is_file():
-            header: tuple[str, ...] = ("steps", "episode", *draws)
-            atomic_write_text(path, _csv_line(header))
-        else:
-            header = _header(path)
+        if self._draws_header is None:  # read once a session, not every episode
+            if not path.is_file():
+                atomic_write_text(path, _csv_line(("steps", "episode", *draws)))
+            self._draws_header = _header(path)
+        header = self._draws_header
         unknown = sorted(set(draws) - set(header) - self._unknown_draws_said)
         if unknown:  # said once a session, not every episode
             log.warning("%s has no column for the draws %s: left out", path, ", ".join(unknown))
