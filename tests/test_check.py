@@ -18,6 +18,7 @@ from robotkit.bringup.check import (
     CheckItem,
     check_spin,
     latency_histogram,
+    step_response,
 )
 from robotkit.bringup.served import open_calibrating_server
 from robotkit.calibration import CalibrationRecord
@@ -28,6 +29,7 @@ from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.transports.serial import PtyEndpoint
 from robotkit.devices.twin import make_twin
 from robotkit.devices.twin.pendulum import PendulumTwin
+from robotkit.devices.twin.realism import TwinRealism
 from robotkit.mcu.pendulum import PendulumMcuConfig
 from robotkit.protocol import MessageId
 from robotkit.robots.pendulum import PENDULUM
@@ -265,3 +267,17 @@ def test_the_histogram_counts_every_sample() -> None:
     lines = latency_histogram(samples, bins=4)
     assert sum(int(line.rsplit("|", 1)[1]) for line in lines[:-1]) == len(samples)
     assert "max 9.50 ms" in lines[-1]
+
+
+def test_step_response_tells_a_healthy_servo_from_a_half_strength_one_after_any_reset() -> None:
+    """A reset leaves the pendulum swinging; its reaction on the soft arm servo must not
+    fail a healthy servo or pass a half-strength one, whatever the reset drew (a 1 s
+    settle failed a healthy servo in 1 check of 30)."""
+    rest = np.zeros(1, np.float32)
+    for strength, healthy in ((1.0, True), (0.5, False)):
+        twin = make_twin(PENDULUM, "twin", False, realism=TwinRealism(servo_strength=(strength,)))
+        verdicts = []
+        for seed in range(40):
+            twin.reset(seed=seed)
+            verdicts.append(step_response(twin, PENDULUM, 0, rest).passed)
+        assert verdicts == [healthy] * 40, (strength, verdicts)

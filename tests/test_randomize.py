@@ -26,7 +26,7 @@ from robotkit.robots.pendulum import ARM_RANGE_RAD
 ENV_IDS = {"pendulum": "robotkit/Pendulum-v0", "quadruped": "robotkit/Quadruped-v0"}
 
 # -- the plain twin and every existing preset stay as they were ----------------------------
-GOLDEN_MUJOCO = "4.1.0"
+GOLDEN_MUJOCO = ("4.1.0", "4.2.0")
 GOLDEN = {
     ("robotkit/Pendulum-v0", "twin"): "2bb2153f1c038c3e",
     ("robotkit/Pendulum-v0", "twin://ideal"): "3afe1ea6ab8f3190",
@@ -42,7 +42,9 @@ GOLDEN = {
     ("robotkit/Quadruped-v0", "quadruped.toml"): "c52bad5c93751737",
 }
 """SHA-256 (first 16 hex digits) of the observations of 300 seeded steps, with an unseeded
-reset half-way, recorded at c198c63, before the twin had randomisation (MuJoCo 4.1.0)."""
+reset half-way, recorded at c198c63, before the twin had randomisation (MuJoCo 4.1.0).
+MuJoCo 4.2.0 gives the same digests, from that commit's tree and from main's (checked
+22 December)."""
 GOLDEN_FILES = {
     "pendulum.toml": 'robot = "pendulum"\nbase = "hardware"\n\n[realism]\n'
     "servo_torque = [0.9]\npendulum_damping = 1.2\naction_latency_s = 0.012\n",
@@ -74,8 +76,8 @@ def _digest(env_id: str, device: str, steps: int = 300, seed: int = 7) -> str:
 
 
 @pytest.mark.skipif(
-    mujoco.__version__ != GOLDEN_MUJOCO,
-    reason=f"the recorded observations are MuJoCo {GOLDEN_MUJOCO}'s",
+    mujoco.__version__ not in GOLDEN_MUJOCO,
+    reason=f"the observations are recorded for MuJoCo {', '.join(GOLDEN_MUJOCO)}",
 )
 @pytest.mark.parametrize(("env_id", "device"), list(GOLDEN))
 def test_existing_presets_give_the_same_observations_as_before(

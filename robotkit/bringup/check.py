@@ -31,7 +31,15 @@ STEP_RISE_LIMIT_S = 0.45
 """A healthy servo passes 90 % of the step within this: the MCU's filter (α = 0.5 per
 period) takes 3-4 periods, an HS-488HB-class servo turns 0.31 rad in under 0.1 s."""
 STEP_ERROR_LIMIT_RAD = 0.02
-"""Largest steady error after the step (a healthy servo rests within 0.01 rad)."""
+"""Largest steady error after the step. On the default twin a healthy arm servo rests
+0.004-0.016 rad from it (150 resets), one at 60 % strength 0.015-0.032 and one at half
+strength 0.025-0.039: the pendulum's reaction against a soft (2 N·m/rad) servo."""
+STEP_SETTLE_S = 2.0
+"""Held before the step: a reset leaves the pendulum swinging, and its reaction moves the
+arm for about 1.5 s. After a 1 s hold a healthy servo's error reached 0.021 rad, over the
+limit, in 1 check of 30 (CI, 22 December)."""
+STEP_BASELINE_S = 1.0
+"""The arm's position before the step is the mean over the last this of the hold."""
 ARM_NOISE_LIMIT_COUNTS = 10.0
 """Held arm: ADC noise above 10 counts (0.4°) is a loose wire or a noisy supply."""
 ENCODER_NOISE_LIMIT_COUNTS = 4.0
@@ -199,7 +207,8 @@ def step_response(
     period = spec.control_period_s
     channel = 3 if spec.name == "pendulum" else index
     span = ARM_RANGE_RAD if spec.name == "pendulum" else SERVO_ACTION_RANGE_RAD[index]
-    before = hold(device, start, periods(1.0, period))[-5:, channel].mean()
+    settled = hold(device, start, periods(STEP_SETTLE_S, period))
+    before = settled[-periods(STEP_BASELINE_S, period) :, channel].mean()
     target = start.copy()
     target[index] += STEP_COMMAND
     trace = hold(device, target, periods(STEP_RECORD_S, period))[:, channel]
