@@ -6,6 +6,7 @@ discrete twin), several seeds, printed like the paper's Table I.
     python bench/learning.py --algos dqn r-dqn                 # the discrete pendulum
     python bench/learning.py --algos r-td3 --encoder-hidden 128 64 32   # GRU widths
     python bench/learning.py --out runs/bench && robotkit plot runs/bench/* -o curves.png
+    python bench/learning.py --summary-only --out runs/bench --summaries bench/learning-results/x
     python bench/learning.py --algos td3 r-td3 --steps 200000 --jobs 2 --reference \
         --out /work/runs/table -- --observation-norm typical   # trainer options after --
 
@@ -17,8 +18,11 @@ For each algorithm: the final evaluation's mean return (10 episodes without expl
 averaged over seeds ± one standard deviation across seeds, the best evaluation, the env
 steps until an evaluation first reaches the solved return (-200), averaged over the seeds
 that got there, the mean |Δaction| of the last 40 training episodes and the safety trips
-over the run. ``--reference`` adds the model-based swing-up controller's row (10 episodes
-per seed, seeded as the evaluations are), ``--reference-mpc`` the sampling planner's
+over the run. ``--summaries DIR`` writes each run's summary (``bench/summary.py``: final,
+best and the evaluation curve, with the device and trainer options) as
+``DIR/ROW-seedN.json``, the small record bench/ commits of a run. ``--reference`` adds the
+model-based swing-up controller's row (10 episodes per seed, seeded as the evaluations
+are), ``--reference-mpc`` the sampling planner's
 (``robotkit rollout pendulum --policy mpc``), the upper reference. A benchmark prints
 figures; it asserts nothing.
 """
@@ -37,6 +41,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from summary import summary_record, write_summary
 
 import robotkit  # noqa: F401 - registers the envs
 from robotkit.agents.registry import get_algo
@@ -182,6 +187,31 @@ def train_one(run: Run, args: argparse.Namespace, trainer_options: list[str]) ->
     )
 
 
+def write_run_summary(
+    run: Run, folder: Path, args: argparse.Namespace, trainer_options: list[str]
+) -> None:
+    """``run``'s summary as ``folder/ROW-seedN.json`` (nothing for a run without an
+    evaluation yet)."""
+    rows = RunDir.open(run.run_dir).read_metrics()
+    evaluations = [
+        (int(row["steps"]), row["eval_mean"], row["eval_std"])
+        for row in rows
+        if not math.isnan(row["eval_mean"])
+    ]
+    if not evaluations:
+        return
+    record = summary_record(
+        run.name,
+        run.seed,
+        evaluations,
+        args.threshold,
+        device=args.device,
+        steps=int(rows[-1]["steps"]),
+        trainer_options=trainer_options,
+    )
+    write_summary(folder / f"{run.name.replace(' ', '-')}-seed{run.seed}.json", record)
+
+
 def print_table(results: dict[str, Summary], threshold: float) -> None:
     print()
     print(
@@ -234,6 +264,9 @@ def main() -> None:
     )
     parser.add_argument("--out", type=Path, default=None, help="keep the runs here")
     parser.add_argument(
+        "--summaries", type=Path, default=None, help="write each run's summary JSON here"
+    )
+    parser.add_argument(
         "--encoder-hidden",
         nargs="+",
         type=int,
@@ -273,6 +306,10 @@ def main() -> None:
         name: summarise([r.run_dir for r in row if r.run_dir.is_dir()], solved, args.threshold)
         for name, row in rows.items()
     }
+    if args.summaries is not None:
+        for run in runs:
+            if run.run_dir.is_dir():
+                write_run_summary(run, args.summaries, args, trainer_options)
     if args.reference:
         results["swing-up (ref)"] = reference_row(args.seeds, args.device, solved)
     if args.reference_mpc:

@@ -34,6 +34,8 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+import summary
+from summary import summary_record
 
 import robotkit  # noqa: F401 - registers the envs
 from robotkit.train.loop import EVAL_SEED_OFFSET
@@ -141,19 +143,8 @@ def kit_command(run: Run, args: argparse.Namespace) -> list[str]:
 def write_summary(
     folder: Path, learner: str, seed: int, evaluations: list[tuple[int, float, float]], s: float
 ) -> None:
-    means = [mean for _, mean, _ in evaluations]
-    reached = [step for step, mean, _ in evaluations if mean >= THRESHOLD]
-    summary = {
-        "learner": learner,
-        "seed": seed,
-        "final": means[-1] if means else math.nan,
-        "best": max(means) if means else math.nan,
-        "steps_to_threshold": reached[0] if reached else None,
-        "seconds": round(s),
-        "evaluations": [[step, round(mean, 2), round(std, 2)] for step, mean, std in evaluations],
-    }
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    record = summary_record(learner, seed, evaluations, THRESHOLD, seconds=round(s))
+    summary.write_summary(folder / "summary.json", record)
 
 
 def train_one(run: Run, args: argparse.Namespace) -> str:

@@ -114,12 +114,22 @@ def test_learning_trains_a_row_per_gru_width(tmp_path: Path) -> None:
     command = [sys.executable, str(REPO / "bench" / "learning.py"), "--algos", "td3", "r-td3"]
     command += ["--encoder-hidden", "16", "8", "--seeds", "0", "--steps", "400"]
     command += ["--warmup-steps", "300", "--eval-interval", "400", "--eval-episodes", "1"]
+    summaries = tmp_path / "summaries"
     result = subprocess.run(
-        [*command, "--out", str(tmp_path)], capture_output=True, text=True, timeout=600
+        [*command, "--out", str(tmp_path), "--summaries", str(summaries), "--", "--gamma", "0.98"],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert result.returncode == 0, result.stderr
     rows = [line.split("|")[0].strip() for line in result.stdout.splitlines() if "|" in line]
     assert rows[1:] == ["td3", "r-td3 h16", "r-td3 h8"]  # after the header
+    names = sorted(path.name for path in summaries.iterdir())
+    assert names == ["r-td3-h16-seed0.json", "r-td3-h8-seed0.json", "td3-seed0.json"]
+    record = json.loads((summaries / "r-td3-h8-seed0.json").read_text())
+    assert record["trainer_options"] == ["--gamma", "0.98"] and record["steps"] == 400
+    assert [row[0] for row in record["evaluations"]] == [400]
+    assert record["final"] == record["best"] == record["evaluations"][0][1]
     for width in (16, 8):
         config = json.loads(
             (tmp_path / f"pendulum-r-td3-h{width}-seed0" / "config.json").read_text()
