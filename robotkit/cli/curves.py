@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import click
 
 from robotkit.cli.params import need_torch
+from robotkit.errors import first_line
 
 if TYPE_CHECKING:  # the trainer's modules load only when a command runs
     from robotkit.cli.scores import DeviceScore
@@ -41,7 +42,7 @@ def plot(run_dirs: tuple[Path, ...], output: Path, title: str | None) -> None:
     try:
         path = plot_runs(run_dirs, output, title)
     except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     click.echo(f"wrote {path}")
 
 
@@ -112,7 +113,7 @@ def report(
             atomic_write_text(output, table + "\n")
         written = plot_curves(rows, curves) if curves is not None else []
     except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     short = short_of(runs)
     if short:
         names = ", ".join(curve.describe_progress() for curve in short)
@@ -160,5 +161,5 @@ def transfer_matrix(
 
 
 def _cannot_score(run_path: Path, device: str, error: BaseException) -> None:
-    reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+    reason = first_line(error)
     click.echo(f"warning: {run_path} on {device} left out: {reason}", err=True)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from robotkit.cli.params import need_torch
+from robotkit.errors import first_line
 from robotkit.robots import get_robot
 
 if TYPE_CHECKING:  # torch and the trainer load only when a command runs
@@ -63,7 +64,7 @@ def _evaluate_on_devices(
             scores.append(score)
             click.echo(f"{device}: mean return {score.cells()[1]} over {episodes} episodes")
     except (ValueError, OSError, DeviceError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     click.echo(f"{run.config.robot} {run.config.algo}, first reset seeded {first_seed}:")
     for line in device_table(scores):
         click.echo(line)
@@ -139,7 +140,7 @@ def evaluate_run(
         finally:
             env.close()
     except (ValueError, OSError, DeviceError, VideoError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     for index, episode_return in enumerate(returns):
         shown = figures[index] if index < len(figures) else {}
         extra = "".join(

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from robotkit.cli.params import need_torch
+from robotkit.errors import first_line
 from robotkit.robots import robot_names
 
 
@@ -57,7 +58,7 @@ def encoder_memory(
             device,
         )
     except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     click.echo(description)
     click.echo(report.table(every=max(1, max_lag // 20)))
     click.echo(report.describe())

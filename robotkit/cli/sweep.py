@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import click
 
 from robotkit.cli.params import RobotName
+from robotkit.errors import first_line
 
 if TYPE_CHECKING:
     from robotkit.train.sweep import SweepSpec
@@ -97,7 +98,7 @@ def sweep(
             "resume the sweep"
         ) from interrupt
     except (ValueError, OSError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     if bad:
         names = ", ".join(r.name for r in bad)
         raise click.ClickException(f"{len(bad)} trial(s) failed twice: {names}")

@@ -15,6 +15,7 @@ import click
 from robotkit.agents.registry import ALGORITHMS
 from robotkit.cli.params import RobotName, grad_clip, hidden_sizes, need_torch
 from robotkit.cli.progress import ProgressDisplay, fmt_return, library_notes
+from robotkit.errors import first_line
 from robotkit.robots import get_robot
 
 if TYPE_CHECKING:  # imported inside the command, as its other training imports are
@@ -383,7 +384,7 @@ def _one_line_errors(
         raise _stopped(f"interrupted during start-up; {then}", interrupt) from interrupt
     except (ValueError, OSError, DeviceError, UpdateCompileError, VideoError) as error:
         display.close()
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     except ImportError as error:  # a device transport that is not installed
         display.close()
         plan = planned()

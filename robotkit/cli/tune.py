@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import click
 
 from robotkit.cli.params import RobotName, need_torch
+from robotkit.errors import first_line
 
 if TYPE_CHECKING:
     from robotkit.train.tune import TuneSpec
@@ -93,7 +94,7 @@ def tune(
             "go on with the study"
         ) from interrupt
     except (ValueError, OSError, ImportError) as error:
-        raise click.ClickException(str(error).splitlines()[0]) from error
+        raise click.ClickException(first_line(error)) from error
     for line in study_table(study):
         click.echo(line)
 

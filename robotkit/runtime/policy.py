@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
+from robotkit.errors import first_line
+
 FORMAT_KEY = "robotkit_format"
 """Metadata key that marks a graph as a robotkit policy; its value is the format version."""
 FORMAT_VERSION = "1"
@@ -192,9 +194,8 @@ def open_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
             data, session_options(threads), providers=["CPUExecutionProvider"]
         )
     except Exception as error:  # onnxruntime raises its own, unexported exception types
-        first_line = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
         raise PolicyFileError(
-            f"{path} is not an ONNX model onnxruntime can load ({first_line})"
+            f"{path} is not an ONNX model onnxruntime can load ({first_line(error)})"
         ) from error
 
 

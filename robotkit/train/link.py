@@ -29,6 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 from robotkit.devices import DeviceError, DeviceTimeout
+from robotkit.errors import first_line
 
 logger = logging.getLogger(__name__)
 
@@ -132,7 +133,7 @@ class DeviceLink:
             writer = csv.writer(handle)
             if new:
                 writer.writerow(FAULT_COLUMNS)
-            message = str(error).splitlines()[0] if str(error) else type(error).__name__
+            message = first_line(error)
             writer.writerow([step, f"{run_time_s:.3f}", f"{waited:.3f}", tries, outcome, message])
 
     def close(self) -> None:

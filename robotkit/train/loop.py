@@ -26,6 +26,7 @@ from robotkit.agents.encoder import GRUEncoder
 from robotkit.agents.policy import build_policy
 from robotkit.agents.registry import get_algo, make_agent
 from robotkit.devices import DeviceError, DeviceTimeout
+from robotkit.errors import first_line
 from robotkit.robots import get_robot
 from robotkit.train.callbacks import (
     Callback,
@@ -314,7 +315,7 @@ class Trainer:
         try:
             self.replay.extend_from(checkpoint / "replay")
         except (OSError, ValueError, EOFError, KeyError) as error:
-            detail = str(error).splitlines()[0] if str(error) else type(error).__name__
+            detail = first_line(error)
             raise ValueError(f"{checkpoint / 'replay'} cannot be read back: {detail}") from error
 
     def _seed_replay_from_rollout(self, folder: Path) -> None:
@@ -392,7 +393,7 @@ class Trainer:
         try:
             self.replay.load(folder / "replay")
         except (OSError, ValueError, EOFError) as error:
-            detail = str(error).splitlines()[0]
+            detail = first_line(error)
             raise ValueError(f"{folder / 'replay'} cannot be read back: {detail}") from error
         self.run.truncate_metrics(self.step)
 

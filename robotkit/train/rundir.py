@@ -53,6 +53,7 @@ from robotkit.agents.encoder import GRUEncoder
 from robotkit.agents.policy import TorchPolicy, build_policy
 from robotkit.agents.registry import get_algo
 from robotkit.atomic import atomic_write_text, read_json
+from robotkit.errors import first_line
 from robotkit.train.config import TrainConfig
 
 RUN_FORMAT_VERSION = 1
@@ -506,7 +507,7 @@ def load_torch_file(path: Path) -> Any:
     try:
         return torch.load(path, weights_only=True)
     except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
-        detail = str(error).splitlines()[0] if str(error) else type(error).__name__
+        detail = first_line(error)
         raise ValueError(
             f"{path} is damaged or cut short: not a readable PyTorch file ({detail})"
         ) from None
