@@ -90,6 +90,29 @@ def test_sim_device_over_a_pty_cli() -> None:
     assert "1 actions" in err
 
 
+def test_sim_device_serves_every_preset_the_twin_has() -> None:
+    """--twin takes the twin's presets (randomized was missing from a hard-coded list), and
+    the serving line names what is served."""
+    process = _start("pendulum", "--serial", "--lockstep", "--twin", "randomized")
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()
+        assert line.startswith("serial port: "), line
+        path = line.split(": ", 1)[1].strip()
+        device = make_device(PENDULUM, f"serial://{path}?period=0&timeout=2&command_timeout=5")
+        try:
+            acks = []
+            for seed in (0, 1):
+                device.reset(seed=seed)
+                acks.append(device.step(np.zeros(1, np.float32)).ack_seq)
+            assert acks == [1, 2]
+        finally:
+            device.close()
+    finally:
+        err = _stop(process)
+    assert "serving the pendulum twin twin://randomized (lockstep)" in err, err
+
+
 def test_duration_bounds_the_wait_for_a_broker_that_never_answers() -> None:
     """Nothing listens on the port: it used to retry for ever, --duration or not."""
     started = time.monotonic()

@@ -12,6 +12,7 @@ from typing import Any
 import click
 
 from robotkit.devices.base import DeviceError
+from robotkit.devices.twin.realism import PRESETS
 from robotkit.robots import robot_names
 
 
@@ -38,11 +39,11 @@ from robotkit.robots import robot_names
 @click.option(
     "--twin",
     "twin_preset",
-    type=click.Choice(["default", "ideal", "hardware"]),
+    type=click.Choice(PRESETS),
     default="default",
     show_default=True,
     help="Realism preset: ideal (no noise or latency), hardware (WiFi delays, deadband, "
-    "gear play, supply sag).",
+    "gear play, supply sag), randomized (the default, drawn afresh at every reset).",
 )
 @click.option("--ideal", is_flag=True, help="Same as --twin ideal.")
 @click.option(
@@ -87,10 +88,11 @@ def sim_device(
     if mqtt_url is not None:
         until = "until it answers" if duration is None else f"for up to {duration:g} s"
         click.echo(f"connecting to the broker of {mqtt_url} (retrying {until})", err=True)
+    served_url = twin_url or _twin_url("ideal" if ideal else twin_preset)
     try:
         server, where = open_calibrating_server(
             robot,
-            twin_url or _twin_url("ideal" if ideal else twin_preset),
+            served_url,
             mqtt_url=mqtt_url,
             serial_path=serial_path,
             lockstep=lockstep,
@@ -117,7 +119,7 @@ def sim_device(
     mode = "lockstep" if lockstep else f"real time, streaming every {stream_period * 1e3:g} ms"
     if serial_path is not None:
         click.echo(f"serial port: {where}")
-    click.echo(f"serving the {robot} twin ({mode}) on {where}; Ctrl-C stops", err=True)
+    click.echo(f"serving the {robot} twin {served_url} ({mode}) on {where}; Ctrl-C stops", err=True)
     left = None if duration is None else max(0.0, duration - (time.monotonic() - started))
     try:
         stats = server.serve(left)
