@@ -46,6 +46,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from robotkit.realtime import drop_to_ordinary, raise_to_realtime
+
 ROBOT_ID = "pendulum-01"
 PERIOD_S = 0.06
 EPISODE_STEPS = 500
@@ -326,9 +328,10 @@ def schedule(duration_s: float, seed: int) -> list[dict[str, Any]]:
 
 
 # -- the run ---------------------------------------------------------------------------------
-def sim_device(url: str, log: Path) -> subprocess.Popen[bytes]:
+def sim_device(url: str, log: Path, priority: int) -> subprocess.Popen[bytes]:
+    command = [shutil.which("robotkit") or "robotkit", "sim-device", "pendulum", "--mqtt", url]
     return subprocess.Popen(
-        [shutil.which("robotkit") or "robotkit", "sim-device", "pendulum", "--mqtt", url],
+        [*command, "--priority", str(priority)],
         stdin=subprocess.DEVNULL,
         stdout=log.open("ab"),
         stderr=subprocess.STDOUT,
@@ -350,7 +353,9 @@ def read_json(path: Path) -> dict[str, Any] | None:
         return None
 
 
-def train_arguments(settings: dict[str, int], run_dir: Path, device: str | None) -> list[str]:
+def train_arguments(
+    settings: dict[str, int], run_dir: Path, device: str | None, priority: int = 0
+) -> list[str]:
     arguments = [
         "train", "pendulum",
         "--steps", str(settings["steps"]),
@@ -362,6 +367,8 @@ def train_arguments(settings: dict[str, int], run_dir: Path, device: str | None)
     ]  # fmt: skip
     if device is not None:
         arguments += ["--device", device]
+    if priority:
+        arguments += ["--control-priority", str(priority)]
     return arguments
 
 
@@ -374,6 +381,7 @@ def twin_run(settings: dict[str, int], run_dir: Path, nice: bool) -> subprocess.
         stdin=subprocess.DEVNULL,
         stdout=(run_dir.parent / "twin.log").open("ab"),
         stderr=subprocess.STDOUT,
+        preexec_fn=drop_to_ordinary,  # the bench may run real-time: this run is ordinary work
     )
 
 
@@ -395,6 +403,9 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from faultproxy import FaultProxy
 
+    if args.priority:  # the broker and the proxy's threads inherit it: the link's own parts
+        raise_to_realtime(args.priority)
+
     broker = Broker(out / "broker", broker_port)
     proxy = FaultProxy(
         proxy_port, broker_port, args.delay_ms / 1e3, args.jitter_ms / 1e3, args.seed
@@ -410,11 +421,11 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     try:
         broker.start()
         proxy.start()
-        devices.append(sim_device(url, out / "device-1.log"))
+        devices.append(sim_device(url, out / "device-1.log", args.priority))
         wait_for(lambda: "serving" in (out / "device-1.log").read_text(), 60, "the sim-device")
         trainer = subprocess.Popen(
             [sys.executable, __file__, "--child", str(probe_dir),
-             *train_arguments(settings, out / "run", trainer_url)],
+             *train_arguments(settings, out / "run", trainer_url, args.priority)],
             stdin=subprocess.DEVNULL,
             stdout=(out / "train.log").open("ab"),
             stderr=subprocess.STDOUT,
@@ -452,7 +463,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
                 break
             if pending and now - t0 >= pending[0]["at"]:
                 event = pending.pop(0)
-                done.append(inject(event, broker, proxy, devices, url, out))
+                done.append(inject(event, broker, proxy, devices, url, out, args.priority))
                 print(
                     f"soak: t={now - t0:6.1f} s {event['kind']}: {done[-1]['detail']}", flush=True
                 )
@@ -488,6 +499,7 @@ def inject(
     devices: list[subprocess.Popen[bytes]],
     url: str,
     out: Path,
+    priority: int,
 ) -> dict[str, Any]:
     """Do ``event`` (blocking for its down time); when it began and ended, wall clock."""
     start = time.time()
@@ -500,7 +512,7 @@ def inject(
     elif kind == "board reboot":
         stop(devices[-1], signal.SIGKILL)
         time.sleep(event["down_s"])
-        devices.append(sim_device(url, out / f"device-{len(devices) + 1}.log"))
+        devices.append(sim_device(url, out / f"device-{len(devices) + 1}.log", priority))
         detail = f"sim-device SIGKILL, a new one {event['down_s']:g} s later"
     elif kind == "stall":
         proxy.stall(event["down_s"])
@@ -785,6 +797,14 @@ def main() -> None:
         "--no-faults",
         action="store_true",
         help="the same link and plan without a fault: the baseline a soak's curve is held to",
+    )
+    parser.add_argument(
+        "--priority",
+        type=int,
+        default=0,
+        help="run the link's parts (broker, proxy, the board's serving loop) and the trainer's "
+        "control loop under SCHED_RR at this priority (train --control-priority); the "
+        "learner and the in-process twin run stay ordinary [0: all ordinary]",
     )
     parser.add_argument("--twin-timeout-s", type=float, default=1800.0)
     parser.add_argument("--json", type=Path, default=None, help="also write the summary here")

@@ -13,6 +13,7 @@ import click
 
 from robotkit.devices.base import DeviceError
 from robotkit.devices.twin.realism import PRESETS
+from robotkit.realtime import RealtimeError, realtime
 from robotkit.robots import robot_names
 
 
@@ -67,6 +68,13 @@ from robotkit.robots import robot_names
     help="Stop after this many seconds, counted from the start (waiting for a broker "
     "included: one that never answers is an error after them).",
 )
+@click.option(
+    "--priority",
+    type=click.IntRange(0, 99),
+    default=0,
+    help="Linux: serve under SCHED_RR at this priority, as a board's own core would keep its "
+    "timer (benches on a busy host). Needs root or an rtprio limit [0: ordinary].",
+)
 def sim_device(
     robot: str,
     mqtt_url: str | None,
@@ -78,8 +86,29 @@ def sim_device(
     twin_url: str | None,
     encoder_offset: float,
     duration: float | None,
+    priority: int,
 ) -> None:
     """Serve ROBOT's twin as a device over MQTT or serial, until Ctrl-C."""
+    try:
+        with realtime(priority):
+            _serve(robot, mqtt_url, serial_path, lockstep, stream_period, twin_preset, ideal,
+                   twin_url, encoder_offset, duration)  # fmt: skip
+    except RealtimeError as error:
+        raise click.ClickException(str(error)) from None
+
+
+def _serve(
+    robot: str,
+    mqtt_url: str | None,
+    serial_path: str | None,
+    lockstep: bool,
+    stream_period: float,
+    twin_preset: str,
+    ideal: bool,
+    twin_url: str | None,
+    encoder_offset: float,
+    duration: float | None,
+) -> None:
     from robotkit.bringup.served import open_calibrating_server
 
     if (mqtt_url is None) == (serial_path is None):

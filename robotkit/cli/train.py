@@ -116,6 +116,14 @@ def _session_callbacks(
     "the run stops, checkpoint saved; faults go to RUN/faults.csv [120; may change on "
     "--resume].",
 )
+@click.option(
+    "--control-priority",
+    type=click.IntRange(0, 99),
+    default=None,
+    help="Linux, a real robot: run the control loop under SCHED_RR at this priority (10 is "
+    "a good value), so other work on a busy host cannot delay an action; the learner stays "
+    "ordinary. Needs root or an rtprio limit [0: ordinary; may change on --resume].",
+)
 @click.option("--discrete", is_flag=True, help="Train on the robot's discrete env (dqn, r-dqn).")
 @click.option(
     "--warmup-steps",

@@ -35,6 +35,7 @@ import numpy as np
 from robotkit.agents.exploration import EXPLORATION_NOISES
 from robotkit.agents.networks import FEATURE_INITS
 from robotkit.agents.registry import get_algo
+from robotkit.realtime import check_priority
 from robotkit.robots import get_robot
 from robotkit.targets import TWIN, Task, is_twin, parse_task
 from robotkit.train.cpu import compiler_available, cpu_info
@@ -108,10 +109,16 @@ def default_warmup(family: str, steps: int) -> int:
 
 LEARNERS = ("auto", "inline", "thread")
 
-RESUMABLE_FIELDS = ("steps", "device", "compile_update", "device_patience_s")
+RESUMABLE_FIELDS = (
+    "steps",
+    "device",
+    "compile_update",
+    "device_patience_s",
+    "control_priority",
+)
 """What a resumed run may change: how far it goes, where it runs, how long it waits for a
-silent device and whether the update is compiled. Everything else shapes the run and stays
-as recorded."""
+silent device, the control loop's scheduling and whether the update is compiled.
+Everything else shapes the run and stays as recorded."""
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 
@@ -245,6 +252,11 @@ class TrainConfig:
     """How long a device that went silent is waited for (reconnecting with backoff) before
     the run stops, checkpoint saved; 0 stops at once. 120 s covers a router's or a broker's
     restart and a board's reboot (``robotkit.train.link``)."""
+    control_priority: int = 0
+    """0: the control loop is scheduled as any thread. 1-99: on Linux it runs under
+    ``SCHED_RR`` at this priority, so a busy host's other work cannot delay an action on a
+    real robot; the learner thread stays ordinary (``robotkit.realtime``). Needs root or
+    an ``rtprio`` limit; refused with a clear error otherwise."""
     tune_allocator: bool = True
     """Raise glibc's malloc trim/mmap thresholds for the process (``robotkit.train.speed``)."""
     flush_denormals: bool = True
@@ -387,6 +399,13 @@ class TrainConfig:
             raise ValueError(f"exploration-std must be >= 0, got {self.exploration_noise}")
         if not self.device_patience_s >= 0:
             raise ValueError(f"device-patience must be >= 0 s, got {self.device_patience_s}")
+        check_priority(self.control_priority)
+        if self.control_priority and self.learner in LEARNERS and not self.learner_thread():
+            raise ValueError(
+                "--control-priority with the updates inline would run them at real-time "
+                "priority and hold a core from the rest of the host: use --learner thread "
+                "(auto on a real device)"
+            )
         if self.learner not in LEARNERS:
             raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {self.learner!r}")
         if not self.hidden or min(self.hidden) < 1:

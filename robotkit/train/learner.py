@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from robotkit.realtime import drop_to_ordinary
+
 
 class BackgroundLearner:
     """Runs ``agent.update(replay.sample(...), step)`` for every update the loop owes."""
@@ -72,6 +74,7 @@ class BackgroundLearner:
             raise RuntimeError(f"the learner thread failed: {self._error}") from self._error
 
     def _run(self) -> None:
+        drop_to_ordinary()  # inherited from a real-time control loop: updates stay ordinary
         while True:
             with self._changed:
                 self._changed.wait_for(lambda: self._owed or self._stop)

@@ -27,6 +27,7 @@ from robotkit.agents.policy import build_policy
 from robotkit.agents.registry import get_algo, make_agent
 from robotkit.devices import DeviceError, DeviceTimeout
 from robotkit.errors import first_line
+from robotkit.realtime import realtime
 from robotkit.robots import get_robot
 from robotkit.train.callbacks import (
     Callback,
@@ -420,6 +421,14 @@ class Trainer:
     # -- the loop --------------------------------------------------------------------------
 
     def run_training(self) -> TrainResult:
+        """Train to ``config.steps``; the control loop under real-time scheduling for the
+        run when ``config.control_priority`` asks for it (``robotkit.realtime``)."""
+        with contextlib.ExitStack() as scheduling:
+            with self._discarded_if_it_fails():  # refused before anything was trained
+                scheduling.enter_context(realtime(self.config.control_priority))
+            return self._run_training()
+
+    def _run_training(self) -> TrainResult:
         c = self.config
         self._evaluations = Evaluations(lambda: make_env(c))
         progress = (

@@ -142,7 +142,7 @@ def find_runs(paths: Iterable[Path]) -> list[Path]:
 NOT_SHAPING = frozenset(
     {"seed", "encoder_seed", "steps", "device", "buffer_size", "checkpoint_interval",
      "compile_update", "torch_threads", "tune_allocator", "flush_denormals", "learner",
-     "matmul_precision", "fast_path", "format_version"}
+     "matmul_precision", "fast_path", "format_version", "control_priority"}
 )  # fmt: skip
 """Config fields two runs may differ in and still be seeds of one experiment."""
 
