@@ -31,7 +31,6 @@ missed outside the fault windows.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import json
 import math
@@ -39,13 +38,13 @@ import os
 import random
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from robotkit.devices.local_broker import LocalBroker, free_port
 from robotkit.realtime import drop_to_ordinary, raise_to_realtime
 
 ROBOT_ID = "pendulum-01"
@@ -185,13 +184,6 @@ def child(probe_dir: Path, argv: list[str]) -> None:
 
 
 # -- processes, stopped by PID ------------------------------------------------------------------
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
 def stop(
     process: subprocess.Popen[bytes] | None, number: int = signal.SIGTERM, wait_s: float = 10.0
 ) -> None:
@@ -204,56 +196,6 @@ def stop(
     except subprocess.TimeoutExpired:
         os.kill(process.pid, signal.SIGKILL)
         process.wait(timeout=10)
-
-
-class Broker:
-    """A mosquitto of the bench's own: its config, a fixed loopback port, by PID."""
-
-    def __init__(self, directory: Path, port: int) -> None:
-        binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
-        if not Path(binary).exists():
-            raise SystemExit("mosquitto is not installed (Debian package mosquitto)")
-        self.binary = binary
-        self.port = port
-        self.directory = directory
-        directory.mkdir(parents=True, exist_ok=True)
-        lines = [
-            f"listener {port} 127.0.0.1",
-            "allow_anonymous true",
-            "set_tcp_nodelay true",
-            "persistence false",
-            f"log_dest file {directory / 'mosquitto.log'}",
-        ]
-        if os.geteuid() == 0:
-            lines.append("user root")
-        self.config = directory / "mosquitto.conf"
-        self.config.write_text("\n".join(lines) + "\n")
-        self.process: subprocess.Popen[bytes] | None = None
-        self.starts = 0
-
-    def start(self, timeout_s: float = 10.0) -> None:
-        self.process = subprocess.Popen(
-            [self.binary, "-c", str(self.config)],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        self.starts += 1
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"mosquitto exited with {self.process.returncode}")
-            with (
-                contextlib.suppress(OSError),
-                socket.create_connection(("127.0.0.1", self.port), timeout=0.2),
-            ):
-                return
-            time.sleep(0.05)
-        raise RuntimeError(f"mosquitto did not listen on {self.port} within {timeout_s:g} s")
-
-    def kill(self) -> None:
-        stop(self.process, signal.SIGKILL)
-        self.process = None
 
 
 def rss_mb(pid: int) -> float | None:
@@ -406,7 +348,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     if args.priority:  # the broker and the proxy's threads inherit it: the link's own parts
         raise_to_realtime(args.priority)
 
-    broker = Broker(out / "broker", broker_port)
+    broker = LocalBroker.on_loopback(out / "broker", broker_port)
     proxy = FaultProxy(
         proxy_port, broker_port, args.delay_ms / 1e3, args.jitter_ms / 1e3, args.seed
     )
@@ -494,7 +436,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
 
 def inject(
     event: dict[str, Any],
-    broker: Broker,
+    broker: LocalBroker,
     proxy: Any,
     devices: list[subprocess.Popen[bytes]],
     url: str,
@@ -557,7 +499,7 @@ def analyse(
     rss: list[tuple[float, int, float]],
     trainer_rc: int | None,
     proxy: Any,
-    broker: Broker,
+    broker: LocalBroker,
     started_wall: float,
     end_wall: float,
     load_start: tuple[float, float, float],

@@ -27,9 +27,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -40,34 +38,19 @@ from pathlib import Path
 import numpy as np
 
 from robotkit.devices import make_device
+from robotkit.devices.local_broker import LocalBroker
 from robotkit.devices.remote import RemoteDevice
 from robotkit.robots.pendulum import PENDULUM
 
 
 @contextlib.contextmanager
 def mosquitto() -> Iterator[str]:
-    binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
-    with tempfile.TemporaryDirectory() as directory:
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = sock.getsockname()[1]
-        config = Path(directory) / "mosquitto.conf"
-        lines = [f"listener {port} 127.0.0.1", "allow_anonymous true", "set_tcp_nodelay true"]
-        if os.geteuid() == 0:
-            lines.append("user root")
-        config.write_text("\n".join(lines) + "\n")
-        process = subprocess.Popen(
-            [binary, "-c", str(config)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-        )
-        try:
-            for _ in range(200):
-                with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port)):
-                    break
-                time.sleep(0.02)
-            yield f"mqtt://127.0.0.1:{port}"
-        finally:
-            os.kill(process.pid, signal.SIGTERM)
-            process.wait()
+    """A broker of the bench's own on a free loopback port (TCP_NODELAY), by PID."""
+    with (
+        tempfile.TemporaryDirectory() as directory,
+        LocalBroker.on_loopback(Path(directory)) as broker,
+    ):
+        yield f"mqtt://127.0.0.1:{broker.port}"
 
 
 @contextlib.contextmanager

@@ -13,10 +13,6 @@ The same from the command line:
         --trainer alice=pendulum-01 --trainer bob=pendulum-02
 """
 
-import os
-import shutil
-import socket
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -25,17 +21,11 @@ import numpy as np
 
 from robotkit.devices import DeviceTimeout, make_device
 from robotkit.devices.broker_config import BrokerPlan, Trainer, write_broker_config
+from robotkit.devices.local_broker import LocalBroker, find_mosquitto, free_port
 from robotkit.devices.server import DeviceServer, ServerThread
 from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.twin import make_twin
 from robotkit.robots.pendulum import PENDULUM
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
 
 folder = Path(tempfile.mkdtemp(prefix="robotkit-broker-"))
 plan = BrokerPlan(
@@ -59,16 +49,11 @@ def url(user: str, query: str) -> str:
     return plan.url(user, "pendulum-01", passwords[user]) + query
 
 
-mosquitto = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
-if not Path(mosquitto).exists():
+if find_mosquitto() is None:
     print("\nmosquitto is not installed: start it with  mosquitto -c", files.config)
     raise SystemExit(0)
-if os.geteuid() == 0:  # as root mosquitto switches to its own user, which cannot read tmp
-    with files.config.open("a") as config:
-        config.write("user root\n")
-broker = subprocess.Popen([mosquitto, "-c", str(files.config)], stderr=subprocess.DEVNULL)
+broker = LocalBroker(files.config, plan.port).start()
 try:
-    time.sleep(0.5)
     twin = make_twin(PENDULUM, "twin", discrete=False)
     board = MqttTransport(MqttAddress.parse(url("board-pendulum-01", "")), role="device")
     with ServerThread(DeviceServer(twin, board, lockstep=True)) as server:  # type: ignore[arg-type]
@@ -86,5 +71,4 @@ try:
     denied = [line for line in files.log.read_text().splitlines() if "Denied" in line]
     print("the broker's log:", *denied[:2], sep="\n  ")
 finally:
-    broker.terminate()
-    broker.wait()
+    broker.stop()

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
-import socket
 import stat
 import subprocess
 import time
@@ -33,6 +30,7 @@ from robotkit.devices.broker_config import (
     password_line,
     write_broker_config,
 )
+from robotkit.devices.local_broker import LocalBroker
 from robotkit.devices.server import DeviceServer, ServerThread
 from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.twin import make_twin
@@ -57,7 +55,7 @@ class Broker:
 
     plan: BrokerPlan
     files: BrokerFiles
-    process: subprocess.Popen[bytes]
+    process: LocalBroker
 
     def url(self, user: str | None, robot_id: str = "pendulum-01", query: str = FAST) -> str:
         """``user``'s URL with its password; None: no credentials at all."""
@@ -83,39 +81,8 @@ def running(folder: Path, plan: BrokerPlan) -> Iterator[Broker]:
     if MOSQUITTO is None:
         pytest.skip("mosquitto is not installed")
     files = write_broker_config(folder, plan)
-    if os.geteuid() == 0:  # as root mosquitto would switch to its own user: no tmp access
-        with files.config.open("a") as config:
-            config.write("user root\n")
-    process = subprocess.Popen(
-        [MOSQUITTO, "-c", str(files.config)],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    try:
-        _wait_for_port(process, plan.listener_port)
+    with LocalBroker(files.config, plan.listener_port) as process:
         yield Broker(plan, files, process)
-    finally:
-        if process.poll() is None:
-            os.kill(process.pid, signal.SIGTERM)
-            process.wait(timeout=5)
-        assert process.stderr is not None
-        process.stderr.close()
-
-
-def _wait_for_port(process: subprocess.Popen[bytes], port: int) -> None:
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            assert process.stderr is not None
-            raise RuntimeError(f"mosquitto exited: {process.stderr.read().decode()}")
-        with (
-            contextlib.suppress(OSError),
-            socket.create_connection(("127.0.0.1", port), timeout=0.2),
-        ):
-            return
-        time.sleep(0.02)
-    raise RuntimeError(f"mosquitto did not listen on {port}")
 
 
 @pytest.fixture
