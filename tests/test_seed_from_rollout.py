@@ -142,3 +142,42 @@ def test_an_episode_of_other_widths_is_named(recorded: Path, tmp_path: Path) -> 
     with pytest.raises(ValueError, match=r"episode_0000.npz holds \(5,\) observations"):
         loop.Trainer(tiny(odd), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow  # three planner episodes: 20-100 s, with the load
+def test_seed_replay_planner_plays_the_planner_first_and_seeds_from_it(tmp_path: Path) -> None:
+    """``--seed-replay planner:1``: one planner episode on the run's twin, seeded ``seed +
+    1000``, kept in RUN/planner-transitions and in replay before the first step. A restart
+    before the first checkpoint reuses the finished folder instead of planning again; a
+    half-made one (the start was stopped while planning) is cleared and played afresh."""
+    from robotkit.train.planner_seed import FOLDER, PLANNER_SEED_OFFSET
+
+    run = tmp_path / "run"
+    config = tiny(tmp_path, seed_replay="planner:1", seed=3)
+    trainer = loop.Trainer(config, run)
+    assert trainer.replay.transitions == 500  # the planner's one whole episode
+    recorded = read_transitions(run / FOLDER)
+    assert len(recorded.files) == 1 and recorded.meta["seed"] == 3 + PLANNER_SEED_OFFSET
+    assert recorded.meta["policy"] == "mpc"
+    played = recorded.files[0].stat().st_mtime_ns
+    again = loop.Trainer(config, run, resume=True)  # no checkpoint yet: starts at step 0
+    assert again.replay.transitions == 500
+    assert recorded.files[0].stat().st_mtime_ns == played  # reused, not planned again
+    shutil.rmtree(run / FOLDER)
+    (run / f".{FOLDER}.tmp").mkdir()
+    (run / f".{FOLDER}.tmp" / "episode_0000.npz").write_bytes(b"cut short")
+    third = loop.Trainer(config, run, resume=True)
+    assert third.replay.transitions == 500
+    assert len(read_transitions(run / FOLDER).files) == 1
+    assert not (run / f".{FOLDER}.tmp").exists()
+
+
+def test_seed_replay_planner_is_refused_where_the_planner_cannot_play() -> None:
+    for changes, message in (
+        ({"device": "mqtt://127.0.0.1/pendulum-01"}, "plays on a twin"),
+        ({"robot": "quadruped"}, "plans for the pendulum"),
+        ({"seed_replay": "planner:many"}, "a positive number of episodes"),
+    ):
+        config = tiny(Path(), **{"seed_replay": "planner", **changes})
+        with pytest.raises(ValueError, match=message):
+            config.validate()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import click
@@ -31,6 +32,29 @@ class RobotName(click.ParamType):
             return text
         choices = ", ".join((*robot_names(), "gym:<env id>"))
         self.fail(f"{text!r} is not one of {choices}", param, ctx)
+
+
+class SeedReplay(click.ParamType):
+    """``--seed-replay``: an existing folder (a run, or a rollout's transitions), or
+    ``planner[:N]`` (the planner's episodes, played when the run starts)."""
+
+    name = "seed-replay"
+
+    def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
+        return "DIR|planner[:N]"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> str:
+        text = str(value)
+        if text == "planner" or text.startswith("planner:"):
+            return text  # the count is checked with the rest of the config
+        if not Path(text).is_dir():
+            self.fail(
+                f"{text!r} is not a folder (a run, or a rollout's --save-transitions), nor "
+                "planner[:EPISODES]",
+                param,
+                ctx,
+            )
+        return text
 
 
 def need_torch() -> None:

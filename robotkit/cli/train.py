@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from robotkit.agents.registry import ALGORITHMS
-from robotkit.cli.params import RobotName, grad_clip, hidden_sizes, need_torch
+from robotkit.cli.params import RobotName, SeedReplay, grad_clip, hidden_sizes, need_torch
 from robotkit.cli.progress import ProgressDisplay, fmt_return, library_notes
 from robotkit.errors import first_line
 from robotkit.robots import get_robot
@@ -221,9 +221,11 @@ def _session_callbacks(
 )
 @click.option(
     "--seed-replay",
-    type=click.Path(file_okay=False, exists=True),
+    type=SeedReplay(),
     default=None,
-    help="Start from the replay of an earlier run (same robot and encoder).",
+    help="Start the replay with an earlier run's (same robot and encoder), a rollout's "
+    "transitions (rollout --save-transitions DIR), or planner[:N]: the sampling planner's N "
+    "episodes (40) on the run's twin, played first (a few minutes).",
 )
 @click.option(
     "--learner",

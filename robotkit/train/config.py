@@ -39,6 +39,7 @@ from robotkit.realtime import check_priority
 from robotkit.robots import get_robot
 from robotkit.targets import TWIN, Task, is_twin, parse_task
 from robotkit.train.cpu import compiler_available, cpu_info
+from robotkit.train.planner_seed import check_planner_seed, planner_episodes
 
 OBSERVATION_NORMS = ("bounds", "typical", "none")
 
@@ -283,7 +284,10 @@ class TrainConfig:
     reference (``robotkit.agents.reference``; off: float32, eager, slower), to settle any
     doubt about the fast path by a run."""
     seed_replay: str | None = None
-    """A run directory whose replay seeds this run's (its encoder is adopted too)."""
+    """A run directory whose replay seeds this run's (its encoder is adopted too), a
+    rollout's transitions (``robotkit rollout --save-transitions``), or ``planner[:N]``:
+    the sampling planner plays N episodes (40) on the run's twin first
+    (``robotkit.train.planner_seed``)."""
     learner: str = "auto"
     """Where gradient updates run: ``inline`` (between env steps; reproducible), ``thread``
     (beside the control loop, so an update never stretches a fixed control period), or
@@ -400,6 +404,9 @@ class TrainConfig:
         if not self.device_patience_s >= 0:
             raise ValueError(f"device-patience must be >= 0 s, got {self.device_patience_s}")
         check_priority(self.control_priority)
+        planned = planner_episodes(self.seed_replay)
+        if planned is not None:
+            check_planner_seed(self.robot, self.device, planned)
         if self.control_priority and self.learner in LEARNERS and not self.learner_thread():
             raise ValueError(
                 "--control-priority with the updates inline would run them at real-time "

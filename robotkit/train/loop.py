@@ -54,6 +54,7 @@ from robotkit.train.handlers import (
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.link import DeviceLink
 from robotkit.train.plan import RunPlan, plan_run
+from robotkit.train.planner_seed import planner_episodes, planner_transitions
 from robotkit.train.replay import ReplayBuffer
 from robotkit.train.rundir import RunDir
 from robotkit.train.speed import flush_denormals, tune_allocator
@@ -263,7 +264,7 @@ class Trainer:
         if checkpoint is not None:
             self._restore(checkpoint)
         elif c.seed_replay:
-            self._seed_replay(Path(c.seed_replay))
+            self._seed_replay(self._seed_source(c.seed_replay))
 
     # -- setup -----------------------------------------------------------------------------
 
@@ -283,9 +284,14 @@ class Trainer:
             return None
         if restoring or self.run.has_encoder():
             return self.run.load_encoder()
-        if self.config.seed_replay and not is_transitions_folder(Path(self.config.seed_replay)):
+        seed_replay = self.config.seed_replay
+        if (
+            seed_replay
+            and planner_episodes(seed_replay) is None
+            and not is_transitions_folder(Path(seed_replay))
+        ):
             # seeded transitions hold the other run's encodings: adopt its encoder
-            source = RunDir.open(Path(self.config.seed_replay))
+            source = RunDir.open(Path(seed_replay))
             if not source.has_encoder():
                 raise ValueError(
                     f"{source.path} has no GRU encoder to share with a {self.config.algo} run"
@@ -297,6 +303,16 @@ class Trainer:
             encoder = policy.encoder
         self.run.save_encoder(encoder)
         return encoder
+
+    def _seed_source(self, seed_replay: str) -> Path:
+        """The folder ``--seed-replay`` names, or the planner's episodes played for it."""
+        episodes = planner_episodes(seed_replay)
+        if episodes is None:
+            return Path(seed_replay)
+        c = self.config
+        return planner_transitions(
+            self.run.path, c.robot, c.device, self.info.discrete, c.seed, episodes
+        )
 
     def _seed_replay(self, source_dir: Path) -> None:
         if is_transitions_folder(source_dir):
