@@ -2,6 +2,7 @@
 
     python bench/interrupted.py --seeds 0 1 --steps 80000 --fault-every 5000 --jobs 2 \
         --out /work/runs/interrupted
+    python bench/interrupted.py --seed-replay RUNS/mpc-transitions ...   # planner-seeded
 
 Each seed trains twice on the in-process twin (``robotkit.train``, the kit's defaults): once
 clean, once with the device going silent about every ``--fault-every`` env steps, at a drawn
@@ -85,6 +86,7 @@ def train_worker(kind: str, seed: int, args: argparse.Namespace, folder: Path) -
         seed=seed,
         eval_interval=args.eval_interval,
         torch_threads=1,
+        seed_replay=args.seed_replay,
     )
     started = time.perf_counter()
     resume = (folder / "run" / "config.json").is_file()  # a worker cut off before: go on
@@ -113,6 +115,8 @@ def run_one(kind: str, seed: int, args: argparse.Namespace) -> str:
     command = [sys.executable, __file__, "--worker", kind, "--seeds", str(seed)]
     command += ["--steps", str(args.steps), "--fault-every", str(args.fault_every)]
     command += ["--eval-interval", str(args.eval_interval)]
+    if args.seed_replay is not None:
+        command += ["--seed-replay", args.seed_replay]
     done = subprocess.run([*command, "--out", str(folder)], check=False)
     if done.returncode:
         return f"  {kind} seed {seed} FAILED (exit {done.returncode})"
@@ -158,6 +162,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=80_000)
     parser.add_argument("--fault-every", type=int, default=5_000, help="mean env steps apart")
     parser.add_argument("--eval-interval", type=int, default=10_000)
+    parser.add_argument(
+        "--seed-replay",
+        default=None,
+        help="train --seed-replay for every run (a planner's transitions: the runs reach "
+        "their plateau sooner, where a difference is easier to see than mid swing-up)",
+    )
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("runs/interrupted"))
     parser.add_argument("--summary-only", action="store_true")
