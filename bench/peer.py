@@ -137,6 +137,7 @@ def kit_command(run: Run, args: argparse.Namespace) -> list[str]:
     command = [sys.executable, "-m", "robotkit", "train", "pendulum", "--algo", run.learner]
     command += ["--run-dir", str(run.folder / "run"), "--steps", str(args.steps), "--quiet"]
     command += ["--seed", str(run.seed), "--device", args.device, "--threads", "1"]
+    command += ["--seed-replay", "none"]  # SB3 starts from an empty replay: so does the kit
     return [*command, "--eval-interval", str(args.eval_interval), *args.kit_options]
 
 

@@ -181,3 +181,31 @@ def test_seed_replay_planner_is_refused_where_the_planner_cannot_play() -> None:
         config = tiny(Path(), **{"seed_replay": "planner", **changes})
         with pytest.raises(ValueError, match=message):
             config.validate()
+
+
+def test_the_pendulum_s_td3_family_starts_from_the_planner_on_the_plain_twin() -> None:
+    """The default (issue #26): ``planner`` for the pendulum's TD3 family on ``twin`` from
+    100k steps on; an empty replay for other devices, short runs, other families, other
+    robots, and when asked (``none``)."""
+    import dataclasses
+
+    def resolved(**changes: object) -> str | None:
+        base = TrainConfig(robot="pendulum", algo="r-td3", steps=200_000)
+        return dataclasses.replace(base, **changes).resolved().seed_replay  # type: ignore[arg-type]
+
+    assert resolved() == "planner" and resolved(algo="td3") == "planner"
+    assert resolved(device="twin://hardware") == "none"
+    assert resolved(steps=99_999) == "none"
+    assert resolved(algo="sac") == "none"
+    assert resolved(robot="quadruped") == "none"
+    assert resolved(seed_replay="none") == "none"
+
+
+def test_a_run_recorded_before_the_default_resumes_with_an_empty_replay() -> None:
+    """A config.json of 21 December says ``"seed_replay": null``: no seeding, then and on
+    a resume or a ``--config`` re-run now, not the planner."""
+    recorded = TrainConfig(robot="pendulum", algo="r-td3", steps=200_000).resolved()
+    text = recorded.to_json().replace('"seed_replay": "planner"', '"seed_replay": null')
+    assert '"seed_replay": null' in text
+    again = TrainConfig.from_json(text)
+    assert again.seed_replay == "none" and again.replay_seed() is None

@@ -35,22 +35,22 @@ class RobotName(click.ParamType):
 
 
 class SeedReplay(click.ParamType):
-    """``--seed-replay``: an existing folder (a run, or a rollout's transitions), or
-    ``planner[:N]`` (the planner's episodes, played when the run starts)."""
+    """``--seed-replay``: an existing folder (a run, or a rollout's transitions),
+    ``planner[:N]`` (the planner's episodes, played when the run starts) or ``none``."""
 
     name = "seed-replay"
 
     def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
-        return "DIR|planner[:N]"
+        return "DIR|planner[:N]|none"
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> str:
         text = str(value)
-        if text == "planner" or text.startswith("planner:"):
-            return text  # the count is checked with the rest of the config
+        if text in ("none", "planner") or text.startswith("planner:"):
+            return text  # a planner's count is checked with the rest of the config
         if not Path(text).is_dir():
             self.fail(
                 f"{text!r} is not a folder (a run, or a rollout's --save-transitions), nor "
-                "planner[:EPISODES]",
+                "planner[:EPISODES] or none",
                 param,
                 ctx,
             )

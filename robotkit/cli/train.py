@@ -224,8 +224,9 @@ def _session_callbacks(
     type=SeedReplay(),
     default=None,
     help="Start the replay with an earlier run's (same robot and encoder), a rollout's "
-    "transitions (rollout --save-transitions DIR), or planner[:N]: the sampling planner's N "
-    "episodes (40) on the run's twin, played first (a few minutes).",
+    "transitions (rollout --save-transitions DIR), planner[:N]: the sampling planner's N "
+    "episodes (40) on the run's twin, played first (a few minutes), or none [planner for "
+    "the pendulum's TD3 family on the plain twin from 100k steps on, else none].",
 )
 @click.option(
     "--learner",

@@ -39,7 +39,7 @@ from robotkit.realtime import check_priority
 from robotkit.robots import get_robot
 from robotkit.targets import TWIN, Task, is_twin, parse_task
 from robotkit.train.cpu import compiler_available, cpu_info
-from robotkit.train.planner_seed import check_planner_seed, planner_episodes
+from robotkit.train.planner_seed import PLANNER, check_planner_seed, planner_episodes
 
 OBSERVATION_NORMS = ("bounds", "typical", "none")
 
@@ -61,6 +61,14 @@ def auto_compile(family: str, precision: str, fast_path: bool, updates: int) -> 
     return None if updates >= PROBE_MIN_UPDATES else False
 
 
+NO_SEED = "none"
+"""``--seed-replay none``: the replay starts empty."""
+PLANNER_MIN_STEPS = 100_000
+"""The robot's default seeding (the planner's 40 episodes, a few minutes of planning) applies
+to runs of at least this many steps: a tenth or less of the run's transitions, and no
+planning for short or test runs."""
+
+
 @dataclass(frozen=True)
 class RobotDefaults:
     """Defaults that depend on the robot, each with the evidence behind it."""
@@ -72,6 +80,10 @@ class RobotDefaults:
     families: tuple[str, ...] = ()
     """Update rules these defaults were measured with; the others keep the general ones."""
     source: str = "the paper and PyTorch's defaults"
+    seed_replay: str = NO_SEED
+    """What a run on the robot's plain twin of at least :data:`PLANNER_MIN_STEPS` steps
+    starts its replay with (``none``: empty; every other run starts empty too)."""
+    seed_replay_source: str = ""
 
 
 ROBOT_DEFAULTS = {
@@ -82,6 +94,9 @@ ROBOT_DEFAULTS = {
         families=("td3",),
         source="ablation on the pendulum twin, seed 0 (docs/training.md): R-TD3 found the "
         "swing-up at 65k steps instead of after 100k",
+        seed_replay=PLANNER,
+        seed_replay_source="issue #26, bench/README_train.md: R-TD3 seeded with 40 planner "
+        "episodes against from scratch, 200k steps on the default twin",
     ),
 }
 """Robots whose defaults differ from :class:`RobotDefaults`'."""
@@ -284,10 +299,12 @@ class TrainConfig:
     reference (``robotkit.agents.reference``; off: float32, eager, slower), to settle any
     doubt about the fast path by a run."""
     seed_replay: str | None = None
-    """A run directory whose replay seeds this run's (its encoder is adopted too), a
-    rollout's transitions (``robotkit rollout --save-transitions``), or ``planner[:N]``:
-    the sampling planner plays N episodes (40) on the run's twin first
-    (``robotkit.train.planner_seed``)."""
+    """What the replay starts with: ``none`` (empty), a run directory (its replay; its
+    encoder is adopted too), a rollout's transitions (``robotkit rollout
+    --save-transitions``), or ``planner[:N]``: the sampling planner plays N episodes (40) on
+    the run's twin first (``robotkit.train.planner_seed``). ``None``: the robot's default
+    (:class:`RobotDefaults`): ``planner`` for the pendulum's TD3 family on the plain twin
+    from :data:`PLANNER_MIN_STEPS` steps on, ``none`` otherwise."""
     learner: str = "auto"
     """Where gradient updates run: ``inline`` (between env steps; reproducible), ``thread``
     (beside the control loop, so an update never stretches a fixed control period), or
@@ -330,6 +347,10 @@ class TrainConfig:
         that opening the device then reports)."""
         return is_twin(self.device)
 
+    def replay_seed(self) -> str | None:
+        """The ``seed_replay`` the run starts from, None for an empty replay."""
+        return None if self.seed_replay in (None, NO_SEED) else self.seed_replay
+
     def learner_thread(self) -> bool:
         """Whether updates run on a thread beside the control loop."""
         if self.learner == "auto":
@@ -357,6 +378,8 @@ class TrainConfig:
         if info.family not in robot.families:
             robot = RobotDefaults()
         default("grad_clip", robot.gru_grad_clip if info.encoder.startswith("gru") else 0.0)
+        plain_twin = self.device == TWIN and self.steps >= PLANNER_MIN_STEPS
+        default("seed_replay", robot.seed_replay if plain_twin else NO_SEED)
         default("observation_norm", robot.observation_norm)
         default("feature_init", robot.feature_init)
         precision = self.matmul_precision
@@ -404,7 +427,7 @@ class TrainConfig:
         if not self.device_patience_s >= 0:
             raise ValueError(f"device-patience must be >= 0 s, got {self.device_patience_s}")
         check_priority(self.control_priority)
-        planned = planner_episodes(self.seed_replay)
+        planned = planner_episodes(self.replay_seed())
         if planned is not None:
             check_planner_seed(self.robot, self.device, planned)
         if self.control_priority and self.learner in LEARNERS and not self.learner_thread():
@@ -479,4 +502,7 @@ class TrainConfig:
             data["hidden"] = tuple(data["hidden"])
         # runs recorded before the field existed were initialised as PyTorch does
         data.setdefault("feature_init", "fan-in")
+        # before robots had a default seeding, a recorded null meant an empty replay
+        if data.get("seed_replay") is None:
+            data["seed_replay"] = NO_SEED
         return cls(**data)

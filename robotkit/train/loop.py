@@ -263,8 +263,8 @@ class Trainer:
         self.elapsed_s = 0.0
         if checkpoint is not None:
             self._restore(checkpoint)
-        elif c.seed_replay:
-            self._seed_replay(self._seed_source(c.seed_replay))
+        elif (seed := c.replay_seed()) is not None:
+            self._seed_replay(self._seed_source(seed))
 
     # -- setup -----------------------------------------------------------------------------
 
@@ -284,7 +284,7 @@ class Trainer:
             return None
         if restoring or self.run.has_encoder():
             return self.run.load_encoder()
-        seed_replay = self.config.seed_replay
+        seed_replay = self.config.replay_seed()
         if (
             seed_replay
             and planner_episodes(seed_replay) is None
