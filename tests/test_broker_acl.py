@@ -40,7 +40,9 @@ from robotkit.robots.pendulum import PENDULUM
 
 pytestmark = pytest.mark.broker
 
-FAST = "period=0&timeout=2"
+FAST = "period=0&timeout=5"
+"""Lockstep; 5 s for an answer (a healthy one takes milliseconds: the margin is for a loaded
+host, where 2 s once ran out during the opening PING)."""
 PLAN = BrokerPlan(
     boards=("pendulum-01", "pendulum-02"),
     trainers=(Trainer("alice", ("pendulum-01",)), Trainer("mallory", ("pendulum-02",))),
