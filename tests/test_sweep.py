@@ -127,7 +127,8 @@ def test_ctrl_c_in_a_sweep_without_ray_keeps_the_running_trial(tmp_path: Path) -
     out = tmp_path / "s"
     command = [
         sys.executable, "-m", "robotkit", "sweep", "--robot", "pendulum", "--algo", "td3",
-        *TINY, "--option", "checkpoint-interval=100000", "--steps", "100000", "--no-ray",
+        *TINY, "--option", "checkpoint-interval=100000", "--option", "seed-replay=none",
+        "--steps", "100000", "--no-ray",
         "--out", str(out),
     ]  # fmt: skip
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)

@@ -19,8 +19,10 @@ from robotkit.train.rundir import RunDir
 ARGS = [
     "--algo", "r-td3", "--warmup-steps", "100", "--batch-size", "32", "--hidden", "32,32",
     "--encoder-hidden", "32", "--eval-interval", "200", "--eval-episodes", "1",
-    "--checkpoint-interval", "200", "--buffer-size", "5000", "--quiet",
+    "--checkpoint-interval", "200", "--buffer-size", "5000", "--seed-replay", "none", "--quiet",
 ]  # fmt: skip
+"""Long runs stopped part way: no planner episodes first (a 100k-step run on the twin would
+play them), so a stop lands in the training loop."""
 
 
 def robotkit(*args: str) -> list[str]:
