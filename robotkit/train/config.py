@@ -96,7 +96,8 @@ ROBOT_DEFAULTS = {
         "swing-up at 65k steps instead of after 100k",
         seed_replay=PLANNER,
         seed_replay_source="issue #26, bench/README_train.md: R-TD3 seeded with 40 planner "
-        "episodes against from scratch, 200k steps on the default twin",
+        "episodes, 200k steps on the default twin, 3 seeds: final -225.4 +- 6.8, best -170.8, "
+        "3/3 solved, against -332.8 +- 46.0, -271.6, 0/3 from scratch",
     ),
 }
 """Robots whose defaults differ from :class:`RobotDefaults`'."""
