@@ -89,7 +89,10 @@ def test_training_runs_the_control_loop_realtime_and_the_learner_ordinary(tmp_pa
 SETPRIV = shutil.which("setpriv")
 
 
-@pytest.mark.skipif(not LINUX_RR or SETPRIV is None, reason="needs Linux and setpriv")
+@pytest.mark.skipif(
+    not LINUX_RR or SETPRIV is None or os.geteuid() != 0,
+    reason="drops root's CAP_SYS_NICE with setpriv: needs Linux, setpriv and root",
+)
 def test_a_refused_priority_is_one_clear_error_and_keeps_no_run(tmp_path: Path) -> None:
     """Without root or an rtprio limit the OS refuses SCHED_RR: train says why in one line,
     and the fresh run folder it had made is gone (a retry is not blocked)."""
