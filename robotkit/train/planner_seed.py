@@ -86,7 +86,12 @@ def planner_transitions(
     meta = {"robot": robot, "device": device, "policy": "mpc", "seed": planner_seed}
     policy = RolloutPolicy.parse("mpc")
     recorder = TransitionRecorder(staging, {**meta, "discrete": policy.discrete_mode(discrete)})
-    log.info("the planner plays %d episodes on %s to seed the replay", episodes, device)
+    log.info(
+        "the planner plays %d episode%s on %s to seed the replay (a few seconds each)",
+        episodes,
+        "" if episodes == 1 else "s",
+        device,
+    )
     returns: list[float] = []
     for result in run_rollout(
         robot, policy, episodes, planner_seed, discrete, device, recorder=recorder
