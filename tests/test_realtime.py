@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from broker import Mosquitto
 from click.testing import CliRunner
 
 from robotkit.cli import main
@@ -141,21 +142,23 @@ def test_the_config_refuses_a_bad_priority() -> None:
         dataclasses.replace(TrainConfig(), control_priority=-3).validate()
 
 
+@pytest.mark.broker
 @needs_realtime
-def test_sim_device_serves_under_the_asked_priority() -> None:
-    """``sim-device --priority``: the served twin's threads (its serving loop and the
-    transport's reader) run under SCHED_RR, as a board's own core keeps its timer. (Threads
-    native libraries start at import, before the command runs, stay as they were.)"""
+def test_sim_device_serves_under_the_asked_priority(mosquitto: Mosquitto) -> None:
+    """``sim-device --priority``: the served twin's threads (its serving loop and the MQTT
+    client's network thread, started after the priority was raised) run under SCHED_RR, as
+    a board's own core keeps its timer. (Threads native libraries start at import, before
+    the command runs, stay as they were.)"""
     process = subprocess.Popen(
-        [sys.executable, "-m", "robotkit", "sim-device", "pendulum", "--serial", "--lockstep",
-         "--priority", "5"],
-        stdout=subprocess.PIPE,
+        [sys.executable, "-m", "robotkit", "sim-device", "pendulum", "--mqtt", mosquitto.url(),
+         "--lockstep", "--priority", "5"],
         stderr=subprocess.PIPE,
         text=True,
     )  # fmt: skip
     try:
-        assert process.stdout is not None
-        assert process.stdout.readline().startswith("serial port: ")
+        assert process.stderr is not None
+        while not (line := process.stderr.readline()).startswith("serving "):
+            assert line, "sim-device exited before serving"
         threads = [int(task.name) for task in Path(f"/proc/{process.pid}/task").iterdir()]
         realtime_threads = [tid for tid in threads if os.sched_getscheduler(tid) == os.SCHED_RR]
         assert process.pid in realtime_threads and len(realtime_threads) >= 2, threads

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -89,72 +91,66 @@ def sim_device(
     priority: int,
 ) -> None:
     """Serve ROBOT's twin as a device over MQTT or serial, until Ctrl-C."""
-    try:
-        with realtime(priority):
-            _serve(robot, mqtt_url, serial_path, lockstep, stream_period, twin_preset, ideal,
-                   twin_url, encoder_offset, duration)  # fmt: skip
-    except RealtimeError as error:
-        raise click.ClickException(str(error)) from None
-
-
-def _serve(
-    robot: str,
-    mqtt_url: str | None,
-    serial_path: str | None,
-    lockstep: bool,
-    stream_period: float,
-    twin_preset: str,
-    ideal: bool,
-    twin_url: str | None,
-    encoder_offset: float,
-    duration: float | None,
-) -> None:
     from robotkit.bringup.served import open_calibrating_server
 
     if (mqtt_url is None) == (serial_path is None):
         raise click.ClickException("give one of --mqtt URL or --serial [PATH]")
-    started = time.monotonic()
-    if mqtt_url is not None:
-        until = "until it answers" if duration is None else f"for up to {duration:g} s"
-        click.echo(f"connecting to the broker of {mqtt_url} (retrying {until})", err=True)
-    served_url = twin_url or _twin_url("ideal" if ideal else twin_preset)
-    try:
-        server, where = open_calibrating_server(
-            robot,
-            served_url,
-            mqtt_url=mqtt_url,
-            serial_path=serial_path,
-            lockstep=lockstep,
-            stream_period_s=stream_period,
-            encoder_mount_offset_counts=encoder_offset,
-            broker_wait_s=duration,
+    with _scheduled(priority):  # before the transport starts its threads: they inherit it
+        started = time.monotonic()
+        if mqtt_url is not None:
+            until = "until it answers" if duration is None else f"for up to {duration:g} s"
+            click.echo(f"connecting to the broker of {mqtt_url} (retrying {until})", err=True)
+        served_url = twin_url or _twin_url("ideal" if ideal else twin_preset)
+        try:
+            server, where = open_calibrating_server(
+                robot,
+                served_url,
+                mqtt_url=mqtt_url,
+                serial_path=serial_path,
+                lockstep=lockstep,
+                stream_period_s=stream_period,
+                encoder_mount_offset_counts=encoder_offset,
+                broker_wait_s=duration,
+            )
+        except (ValueError, OSError, DeviceError) as error:
+            message = str(error)
+            if duration is not None and "did not answer within" in message:
+                message += " (--duration)"
+            raise click.ClickException(message) from None
+
+        stopping: list[int] = []
+
+        def stop(signum: int, frame: FrameType | None) -> None:
+            if stopping:  # asked twice: the clean stop is stuck, leave now
+                os._exit(128 + signum)
+            stopping.append(signum)
+            server.stop()
+
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
+        mode = "lockstep" if lockstep else f"real time, streaming every {stream_period * 1e3:g} ms"
+        if serial_path is not None:
+            click.echo(f"serial port: {where}")
+        click.echo(
+            f"serving the {robot} twin {served_url} ({mode}) on {where}; Ctrl-C stops", err=True
         )
-    except (ValueError, OSError, DeviceError) as error:
-        message = str(error)
-        if duration is not None and "did not answer within" in message:
-            message += " (--duration)"
-        raise click.ClickException(message) from None
+        left = None if duration is None else max(0.0, duration - (time.monotonic() - started))
+        try:
+            stats = server.serve(left)
+        finally:
+            server.close()
+        click.echo(f"stopped: {stats.summary()}", err=True)
 
-    stopping: list[int] = []
 
-    def stop(signum: int, frame: FrameType | None) -> None:
-        if stopping:  # asked twice: the clean stop is stuck, leave now
-            os._exit(128 + signum)
-        stopping.append(signum)
-        server.stop()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
-    mode = "lockstep" if lockstep else f"real time, streaming every {stream_period * 1e3:g} ms"
-    if serial_path is not None:
-        click.echo(f"serial port: {where}")
-    click.echo(f"serving the {robot} twin {served_url} ({mode}) on {where}; Ctrl-C stops", err=True)
-    left = None if duration is None else max(0.0, duration - (time.monotonic() - started))
-    try:
-        stats = server.serve(left)
-    finally:
-        server.close()
-    click.echo(f"stopped: {stats.summary()}", err=True)
+@contextlib.contextmanager
+def _scheduled(priority: int) -> Iterator[None]:
+    """Under ``realtime(priority)`` for the block; a host that refuses it is one line."""
+    with contextlib.ExitStack() as scheduling:
+        try:
+            scheduling.enter_context(realtime(priority))
+        except RealtimeError as error:
+            raise click.ClickException(str(error)) from None
+        yield
 
 
 def _twin_url(preset: str) -> str:
