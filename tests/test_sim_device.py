@@ -17,7 +17,7 @@ from broker import MOSQUITTO, Mosquitto, free_port
 from click.testing import CliRunner
 
 from robotkit.cli import main
-from robotkit.devices import DeviceError, make_device
+from robotkit.devices import Device, DeviceError, make_device
 from robotkit.devices.server import ServerThread, open_server
 from robotkit.robots import get_robot
 from robotkit.robots.pendulum import PENDULUM
@@ -72,14 +72,19 @@ def test_sim_device_over_mqtt_cli(mosquitto: Mosquitto) -> None:
     assert process.returncode == 0
 
 
+def _served_over_pty(process: subprocess.Popen[str]) -> Device:
+    """The device a ``sim-device --serial --lockstep`` process serves, on the pty it names."""
+    assert process.stdout is not None
+    line = process.stdout.readline()
+    assert line.startswith("serial port: "), line
+    path = line.split(": ", 1)[1].strip()
+    return make_device(PENDULUM, f"serial://{path}?period=0&timeout=2&command_timeout=5")
+
+
 def test_sim_device_over_a_pty_cli() -> None:
     process = _start("pendulum", "--serial", "--lockstep")
     try:
-        assert process.stdout is not None
-        line = process.stdout.readline()
-        assert line.startswith("serial port: "), line
-        path = line.split(": ", 1)[1].strip()
-        device = make_device(PENDULUM, f"serial://{path}?period=0&timeout=2&command_timeout=5")
+        device = _served_over_pty(process)
         try:
             device.reset(seed=0)
             assert device.step(np.zeros(1, np.float32)).ack_seq == 1
@@ -95,11 +100,7 @@ def test_sim_device_serves_every_preset_the_twin_has() -> None:
     the serving line names what is served."""
     process = _start("pendulum", "--serial", "--lockstep", "--twin", "randomized")
     try:
-        assert process.stdout is not None
-        line = process.stdout.readline()
-        assert line.startswith("serial port: "), line
-        path = line.split(": ", 1)[1].strip()
-        device = make_device(PENDULUM, f"serial://{path}?period=0&timeout=2&command_timeout=5")
+        device = _served_over_pty(process)
         try:
             acks = []
             for seed in (0, 1):
