@@ -7,7 +7,12 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from robotkit.devices.local_broker import LocalBroker, find_mosquitto, free_port
+from robotkit.devices.local_broker import (
+    LocalBroker,
+    find_mosquitto,
+    free_port,
+    write_loopback_config,
+)
 
 MOSQUITTO = find_mosquitto()
 MOSQUITTO_PASSWD = shutil.which("mosquitto_passwd")
@@ -34,8 +39,7 @@ class Mosquitto(LocalBroker):
         self.tls = tls
         self.ca_file = directory / "cert.pem"
         lines = _logins(directory, users) + (_tls(directory, self.ca_file) if tls else [])
-        broker = LocalBroker.on_loopback(directory, lines=lines, tcp_nodelay=tcp_nodelay)
-        super().__init__(broker.config, broker.port)
+        super().__init__(*write_loopback_config(directory, lines=lines, tcp_nodelay=tcp_nodelay))
 
     def start(self, timeout_s: float = 10.0) -> Mosquitto:
         super().start(timeout_s)

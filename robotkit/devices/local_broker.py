@@ -44,6 +44,30 @@ def free_port(host: str = LOOPBACK) -> int:
         return int(sock.getsockname()[1])
 
 
+def write_loopback_config(
+    directory: Path,
+    port: int | None = None,
+    lines: Sequence[str] = ("allow_anonymous true",),
+    tcp_nodelay: bool = True,
+) -> tuple[Path, int]:
+    """Write ``directory/mosquitto.conf``: a listener on 127.0.0.1 (``port``, or a free
+    one), no persistence, its log in ``directory``, and ``lines``. ``tcp_nodelay=False``
+    keeps mosquitto's default, Nagle's algorithm on (about 40 ms more per small round
+    trip). Returns the config and the port."""
+    directory.mkdir(parents=True, exist_ok=True)
+    chosen = free_port() if port is None else port
+    config = directory / "mosquitto.conf"
+    settings = [
+        f"listener {chosen} {LOOPBACK}",
+        *(["set_tcp_nodelay true"] if tcp_nodelay else []),
+        "persistence false",
+        f"log_dest file {directory / 'mosquitto.log'}",
+        *lines,
+    ]
+    config.write_text("\n".join(settings) + "\n")
+    return config, chosen
+
+
 class LocalBroker:
     """One mosquitto process from ``config``, listening on ``host:port``."""
 
@@ -70,26 +94,8 @@ class LocalBroker:
         lines: Sequence[str] = ("allow_anonymous true",),
         tcp_nodelay: bool = True,
     ) -> LocalBroker:
-        """A broker whose config this writes into ``directory``: a listener on 127.0.0.1
-        (``port``, or a free one), no persistence, its log in ``directory``, and ``lines``
-        (the default: anonymous clients). ``tcp_nodelay=False`` keeps mosquitto's default,
-        Nagle's algorithm on (about 40 ms more per small round trip)."""
-        directory.mkdir(parents=True, exist_ok=True)
-        chosen = free_port() if port is None else port
-        config = directory / "mosquitto.conf"
-        config.write_text(
-            "\n".join(
-                [
-                    f"listener {chosen} {LOOPBACK}",
-                    *(["set_tcp_nodelay true"] if tcp_nodelay else []),
-                    "persistence false",
-                    f"log_dest file {directory / 'mosquitto.log'}",
-                    *lines,
-                ]
-            )
-            + "\n"
-        )
-        return cls(config, chosen)
+        """A broker from :func:`write_loopback_config` (its defaults: anonymous clients)."""
+        return cls(*write_loopback_config(directory, port, lines, tcp_nodelay))
 
     def start(self, timeout_s: float = 10.0) -> LocalBroker:
         """Start mosquitto and wait until its port accepts; RuntimeError with its log's
