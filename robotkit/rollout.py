@@ -193,6 +193,9 @@ class EpisodeResult:
     None if it was not upright at the end (or for another robot)."""
     planning_s: tuple[float, ...] = ()
     """A planner's wall-clock seconds per planning call, this episode's (else empty)."""
+    distance_m: float | None = None
+    """The quadruped: the distance walked (``info["episode_distance_m"]``); None for another
+    robot."""
 
 
 def run_rollout(
@@ -246,7 +249,17 @@ def run_rollout(
                 written = write_video(video, frames, env.metadata["render_fps"])
             times = act.take_planning_times() if isinstance(act, ControllerPolicy) else ()
             trips = info.get("episode_safety_trips", 0)
-            yield EpisodeResult(episode, total, steps, trips, written, upright_from, times)
+            distance = info.get("episode_distance_m")
+            yield EpisodeResult(
+                episode,
+                total,
+                steps,
+                trips,
+                written,
+                upright_from,
+                times,
+                None if distance is None else float(distance),
+            )
     finally:
         env.close()
 
@@ -285,8 +298,14 @@ class PlanningTime:
 def score_policy(path: Path, seed: int, device: str = "twin", episodes: int = 10) -> list[float]:
     """Episode returns of the exported policy at ``path`` on its own robot, the first reset
     seeded with ``seed``: an evaluation, as the trainer runs one, in onnxruntime."""
+    return [result.episode_return for result in score_episodes(path, seed, device, episodes)]
+
+
+def score_episodes(
+    path: Path, seed: int, device: str = "twin", episodes: int = 10
+) -> list[EpisodeResult]:
+    """:func:`score_policy`'s episodes whole (the quadruped's distances among them)."""
     from robotkit.runtime import read_info
 
     robot = read_info(path).robot
-    results = run_rollout(robot, RolloutPolicy("onnx", path), episodes, seed, device=device)
-    return [result.episode_return for result in results]
+    return list(run_rollout(robot, RolloutPolicy("onnx", path), episodes, seed, device=device))

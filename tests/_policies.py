@@ -154,14 +154,14 @@ def make_policy(algo: str = "r-td3", seed: int = 0, robot: str = "pendulum") -> 
     return build_policy(TrainConfig(robot=robot, algo=algo, seed=seed).resolved()).eval()
 
 
-def make_run_dir(path: Path, algo: str = "r-td3", seed: int = 0) -> Path:
+def make_run_dir(path: Path, algo: str = "r-td3", seed: int = 0, robot: str = "pendulum") -> Path:
     """A run directory as training leaves it (config, encoder, one checkpoint), without
     training: the checkpoint holds a freshly initialised policy."""
     from robotkit.agents.policy import build_policy
     from robotkit.train.config import TrainConfig
     from robotkit.train.rundir import RunDir
 
-    config = TrainConfig(algo=algo, seed=seed).resolved()
+    config = TrainConfig(robot=robot, algo=algo, seed=seed).resolved()
     run = RunDir.create(path, config)
     torch.manual_seed(seed)
     policy = build_policy(config, run_name=run.name)

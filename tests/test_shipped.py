@@ -47,6 +47,49 @@ def test_a_shipped_policy_records_its_score_and_how_it_was_made(shipped: Path) -
     assert "pendulum-test: r-td3 for the pendulum, scored" in policy.summary()
 
 
+def test_a_shipped_policy_is_scored_on_every_preset(shipped: Path) -> None:
+    from robotkit.export.ship import SCORED_DEVICES
+
+    policy = load_shipped("pendulum-test", shipped)
+    presets = policy.preset_scores
+    assert list(presets) == list(SCORED_DEVICES)
+    assert presets["twin"] == policy.score
+    for device, preset in presets.items():
+        assert preset["device"] == device and len(preset["returns"]) == 10
+    # the presets are other twins, not the plain one scored again
+    assert presets["twin://hardware"]["returns"] != presets["twin"]["returns"]
+    assert f"twin://hardware {presets['twin://hardware']['mean']:.1f}" in policy.summary()
+
+
+def test_a_shipped_quadruped_policy_records_the_distance_of_each_episode(
+    shipped: Path, tmp_path: Path
+) -> None:
+    pytest.importorskip("torch")
+    from robotkit.export.ship import ship_run
+
+    run = make_run_dir(tmp_path / "run", algo="td3", robot="quadruped")
+    (run / "metrics.csv").write_text("steps,eval_mean\n1000,0\n")
+    policy = ship_run(run, "quadruped-test", checkpoint="latest", directory=tmp_path / "out")
+    hardware = policy.preset_scores["twin://hardware"]
+    assert len(hardware["distances_m"]) == 10
+    assert hardware["mean_distance_m"] == pytest.approx(np.mean(hardware["distances_m"]), abs=1e-3)
+    assert f"({hardware['mean_distance_m']:.2f} m)" in policy.summary()
+    assert "distances_m" not in load_shipped("pendulum-test", shipped).score  # no distance there
+
+
+def test_the_training_command_names_a_device_and_a_seeded_replay() -> None:
+    from robotkit.export.ship import trained_with
+
+    config = {"robot": "pendulum", "algo": "r-td3", "seed": 3, "steps": 200000}
+    plain = "robotkit train pendulum --algo r-td3 --seed 3 --steps 200000"
+    assert trained_with({**config, "device": "twin", "seed_replay": "none"}) == plain
+    assert trained_with(config) == plain  # a card written before these fields
+    assert (
+        trained_with({**config, "device": "twin://randomized", "seed_replay": "planner"})
+        == plain + " --device twin://randomized --seed-replay planner"
+    )
+
+
 def copy_of(shipped: Path, tmp_path: Path) -> Path:
     target = tmp_path / "policies"
     shutil.copytree(shipped, target)

@@ -49,12 +49,26 @@ class ShippedPolicy:
         score: dict[str, Any] = self.card["score"]
         return score
 
+    @property
+    def preset_scores(self) -> dict[str, dict[str, Any]]:
+        """Its recorded score on each twin preset it was scored on (cards written before
+        issue #27 hold the plain twin's only)."""
+        scores: dict[str, dict[str, Any]] = self.card.get("presets", {})
+        return scores
+
     def summary(self) -> str:
         score = self.score
+        others = [
+            f"{device} {preset['mean']:.1f}"
+            + (f" ({preset['mean_distance_m']:.2f} m)" if "mean_distance_m" in preset else "")
+            for device, preset in self.preset_scores.items()
+            if device != score["device"]
+        ]
         return (
             f"{self.name}: {self.card['algo']} for the {self.robot}, scored "
             f"{score['mean']:.1f} ± {score['std']:.1f} over {score['episodes']} episodes on "
             f"{score['device']} (seed {score['seed']})"
+            + (f"; {', '.join(others)}" if others else "")
         )
 
 
