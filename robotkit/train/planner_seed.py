@@ -12,7 +12,12 @@ The episodes are played once, when a run starts afresh, into ``RUN/planner-trans
 (written whole and then renamed into place, so a run stopped while the planner plays leaves
 nothing half-made; a run restarted before its first checkpoint reuses a finished folder).
 Planning is slower than real time (about 160 ms per planned step here), so it needs a twin
-device: on a real robot, roll the planner out on its fitted twin
+device. A catch hands the pendulum to the LQR, which costs nothing, so an episode costs what
+its swing-up does: 5-15 s on the default twin, but minutes on ``twin://randomized``, where
+the planner's nominal model misses the catch in about half the episodes and plans all 500
+steps (measured 23 December 2026: 3 episodes in 8 minutes on a shared core). There, seed
+from a folder the planner made on the plain twin (``--seed-replay DIR``). On a real robot,
+roll the planner out on its fitted twin
 (``robotkit rollout pendulum --policy mpc --device twin://FITTED.toml --save-transitions
 DIR``) and seed from ``DIR``.
 """
