@@ -114,7 +114,8 @@ def test_run_on_several_devices_prints_a_row_per_device() -> None:
     episode_returns = re.findall(r"episode 0: return\s+(-?[\d.]+)", result.output)
     for row, episode_return in zip(rows, episode_returns, strict=True):
         assert float(row.split("|")[2].split("±")[0].replace(",", "")) == pytest.approx(
-            float(episode_return), abs=0.05
+            float(episode_return),
+            abs=0.056,  # the row rounds to 0.1, the episode to 0.01
         )
     refused = CliRunner().invoke(
         main, ["run", "pendulum-r-td3", "--on-board", "--device", "twin", "--device", "twin"]
