@@ -59,17 +59,21 @@ class ShippedPolicy:
     def summary(self) -> str:
         score = self.score
         others = [
-            f"{device} {preset['mean']:.1f}"
-            + (f" ({preset['mean_distance_m']:.2f} m)" if "mean_distance_m" in preset else "")
+            f"{device} {preset['mean']:.1f}{_walked(preset)}"
             for device, preset in self.preset_scores.items()
             if device != score["device"]
         ]
         return (
             f"{self.name}: {self.card['algo']} for the {self.robot}, scored "
-            f"{score['mean']:.1f} ± {score['std']:.1f} over {score['episodes']} episodes on "
-            f"{score['device']} (seed {score['seed']})"
+            f"{score['mean']:.1f} ± {score['std']:.1f}{_walked(score)} over "
+            f"{score['episodes']} episodes on {score['device']} (seed {score['seed']})"
             + (f"; {', '.join(others)}" if others else "")
         )
+
+
+def _walked(score: dict[str, Any]) -> str:
+    """`` (5.93 m)``: the mean distance a quadruped's episodes walked; empty for a pendulum."""
+    return f" ({score['mean_distance_m']:.2f} m)" if "mean_distance_m" in score else ""
 
 
 def shipped_names(directory: Path = POLICIES_DIR) -> list[str]:
