@@ -129,7 +129,8 @@ def _session_callbacks(
     "--warmup-steps",
     type=click.IntRange(min=0),
     default=None,
-    help="Random-action steps first [25000, DQN 10000; at most a quarter of --steps].",
+    help="Steps before the first update, played at random [25000, DQN 10000], or by the "
+    "--init-from policy [5000]; at most a quarter of --steps.",
 )
 @click.option("--batch-size", type=click.IntRange(min=1), default=None, help="[256; DQN 128]")
 @click.option(
@@ -227,6 +228,14 @@ def _session_callbacks(
     "transitions (rollout --save-transitions DIR), planner[:N]: the sampling planner's N "
     "episodes (40) on the run's twin, played first (a few minutes), or none [planner for "
     "the pendulum's TD3 family on the plain twin from 100k steps on, else none].",
+)
+@click.option(
+    "--init-from",
+    type=click.Path(file_okay=False, path_type=str),
+    default=None,
+    help="Fine-tune: start the networks, optimiser state and encoder from this run's newest "
+    "checkpoint (or one of its checkpoints/step_* folders), on --device; the replay starts "
+    "afresh and the loaded policy plays the warm-up [5000 steps].",
 )
 @click.option(
     "--learner",

@@ -90,9 +90,9 @@ def _score(policy_path: Path, seed: int, device: str) -> dict[str, object]:
 
 def trained_with(config: dict[str, object]) -> str:
     """The ``robotkit train`` command of a run's ``config``: robot, algorithm, seed and
-    steps, and the device and replay seeding wherever they are not the plain twin's empty
-    replay (written out even where they are the defaults, so the line still holds if a
-    default changes)."""
+    steps, the device and replay seeding wherever they are not the plain twin's empty
+    replay, and the checkpoint a fine-tuned run started from (written out even where they
+    are the defaults, so the line still holds if a default changes)."""
     command = (
         f"robotkit train {config['robot']} --algo {config['algo']} --seed {config['seed']} "
         f"--steps {config['steps']}"
@@ -101,4 +101,6 @@ def trained_with(config: dict[str, object]) -> str:
         command += f" --device {config['device']}"
     if config.get("seed_replay") not in (None, NO_SEED):
         command += f" --seed-replay {config['seed_replay']}"
+    if config.get("init_from"):
+        command += f" --init-from {config['init_from']}"
     return command

@@ -118,9 +118,16 @@ default run and its published figures keep 25k), a quarter of shorter runs, whic
 25k would leave with nothing learned (this kit's 20k-step Table I runs used 5k)."""
 
 
-def default_warmup(family: str, steps: int) -> int:
-    """Random-action steps of a run of ``steps`` env steps when none are given."""
-    full = 10_000 if family == "dqn" else 25_000
+FINE_TUNE_WARMUP = 5_000
+"""Steps the loaded policy plays before the first update of a run started ``init_from``
+another's checkpoint (``--warmup-steps`` not given): ten pendulum episodes, so that the first
+batches are not all one episode's (at most a quarter of the run, as other warm-ups)."""
+
+
+def default_warmup(family: str, steps: int, fine_tuning: bool = False) -> int:
+    """Warm-up steps of a run of ``steps`` env steps when none are given: random actions,
+    or the loaded policy's where the run is ``fine_tuning``."""
+    full = FINE_TUNE_WARMUP if fine_tuning else 10_000 if family == "dqn" else 25_000
     return min(full, int(steps * WARMUP_MAX_FRACTION))
 
 
@@ -306,6 +313,11 @@ class TrainConfig:
     the run's twin first (``robotkit.train.planner_seed``). ``None``: the robot's default
     (:class:`RobotDefaults`): ``planner`` for the pendulum's TD3 family on the plain twin
     from :data:`PLANNER_MIN_STEPS` steps on, ``none`` otherwise."""
+    init_from: str | None = None
+    """A checkpoint folder (``RUN/checkpoints/step_*``) whose networks, optimiser state and
+    encoder the run starts from instead of random weights: fine-tuning
+    (``robotkit.train.init_from``). The replay still starts as ``seed_replay`` says, and the
+    warm-up is played by the loaded policy."""
     learner: str = "auto"
     """Where gradient updates run: ``inline`` (between env steps; reproducible), ``thread``
     (beside the control loop, so an update never stretches a fixed control period), or
@@ -368,7 +380,7 @@ class TrainConfig:
             if getattr(self, name) is None:
                 changes[name] = value
 
-        default("warmup_steps", default_warmup(info.family, self.steps))
+        default("warmup_steps", default_warmup(info.family, self.steps, self.init_from is not None))
         default("batch_size", 128 if dqn else 256)
         default("learning_rate", 2.5e-4 if dqn else 3e-4)
         default("update_every", 10 if dqn else 1)

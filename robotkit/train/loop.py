@@ -51,6 +51,7 @@ from robotkit.train.handlers import (
     Progress,
     ProgressReport,
 )
+from robotkit.train.init_from import open_init_source
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.link import DeviceLink
 from robotkit.train.plan import RunPlan, plan_run
@@ -263,7 +264,10 @@ class Trainer:
         self.elapsed_s = 0.0
         if checkpoint is not None:
             self._restore(checkpoint)
-        elif (seed := c.replay_seed()) is not None:
+            return
+        if c.init_from is not None:
+            self._start_from(Path(c.init_from))
+        if (seed := c.replay_seed()) is not None:
             self._seed_replay(self._seed_source(seed))
 
     # -- setup -----------------------------------------------------------------------------
@@ -284,25 +288,70 @@ class Trainer:
             return None
         if restoring or self.run.has_encoder():
             return self.run.load_encoder()
-        seed_replay = self.config.replay_seed()
-        if (
-            seed_replay
-            and planner_episodes(seed_replay) is None
-            and not is_transitions_folder(Path(seed_replay))
-        ):
-            # seeded transitions hold the other run's encodings: adopt its encoder
-            source = RunDir.open(Path(seed_replay))
-            if not source.has_encoder():
-                raise ValueError(
-                    f"{source.path} has no GRU encoder to share with a {self.config.algo} run"
-                )
-            encoder = source.load_encoder()
+        # a fine-tuned run keeps its source's encoder; seeded transitions hold the seeding
+        # run's encodings: adopt that encoder (both must then be one)
+        adopted = [
+            self._run_encoder(source, why)
+            for source, why in (
+                (self._init_source(), "--init-from"),
+                (self._seed_run(), "--seed-replay"),
+            )
+            if source is not None
+        ]
+        if len({encoder.content_hash() for encoder in adopted}) > 1:
+            raise ValueError(
+                f"--init-from {self.config.init_from} and --seed-replay "
+                f"{self.config.seed_replay} hold different GRU encoders; seed from the run "
+                "the fine-tuning starts from, or from a rollout's transitions"
+            )
+        if adopted:
+            encoder = adopted[0]
         else:
             policy = build_policy(self.config)
             assert isinstance(policy.encoder, GRUEncoder)
             encoder = policy.encoder
         self.run.save_encoder(encoder)
         return encoder
+
+    def _run_encoder(self, source: RunDir, why: str) -> GRUEncoder:
+        if not source.has_encoder():
+            raise ValueError(
+                f"{why} {source.path} has no GRU encoder to share with a {self.config.algo} run"
+            )
+        return source.load_encoder()
+
+    def _init_source(self) -> RunDir | None:
+        """The run whose checkpoint ``--init-from`` names, if any."""
+        if self.config.init_from is None:
+            return None
+        return open_init_source(self.config.init_from, self.config.robot).run
+
+    def _seed_run(self) -> RunDir | None:
+        """The run whose replay ``--seed-replay`` names, if it names a run."""
+        seed_replay = self.config.replay_seed()
+        if (
+            seed_replay is None
+            or planner_episodes(seed_replay) is not None
+            or is_transitions_folder(Path(seed_replay))
+        ):
+            return None
+        return RunDir.open(Path(seed_replay))
+
+    def _start_from(self, checkpoint: Path) -> None:
+        """Load the networks and optimiser state of ``checkpoint`` (``--init-from``): not
+        its step, random generators or replay, which are this run's own."""
+        policy_state, agent_state, _ = self.run.load_checkpoint(checkpoint)
+        try:
+            self.policy.load_state_dict(policy_state)
+        except RuntimeError as error:
+            raise ValueError(
+                f"{checkpoint / 'policy.pt'} does not fit this run: {error}"
+            ) from error
+        try:
+            self.agent.load_state_dict(agent_state["agent"])
+        except (KeyError, TypeError, RuntimeError, ValueError) as error:
+            raise ValueError(f"{checkpoint / 'agent.pt'} does not fit this run: {error}") from error
+        log.info("networks and optimiser state from %s", checkpoint)
 
     def _seed_source(self, seed_replay: str) -> Path:
         """The folder ``--seed-replay`` names, or the planner's episodes played for it."""
@@ -534,7 +583,8 @@ class Trainer:
         # ``seed + step``; later resets continue the env's own generator
         collector.start_episode(seed=c.seed + self.step if self.resumes else c.seed)
         while self.step < c.steps:
-            action = collector.act(explore=self.step >= c.warmup_steps)
+            # a fine-tuned run's warm-up is played by its loaded policy, not at random
+            action = collector.act(explore=self.step >= c.warmup_steps or c.init_from is not None)
             try:
                 observation, reward, terminated, truncated, info = link.env.step(
                     collector.to_env(action)

@@ -20,6 +20,7 @@ from robotkit.envs import env_id_for
 from robotkit.robots import get_robot
 from robotkit.train.config import RESUMABLE_FIELDS, TrainConfig
 from robotkit.train.config_file import read_config_file
+from robotkit.train.init_from import check_fits, fine_tuning_fields, open_init_source
 from robotkit.train.rundir import RunDir
 
 NOT_CHANGED_BY_A_RESUME = frozenset({"robot", "algo"})
@@ -54,8 +55,9 @@ class RunPlan:
         assert config.warmup_steps is not None and config.batch_size is not None
         learning_starts = max(config.warmup_steps, config.batch_size)
         if config.steps <= learning_starts:
+            played = "" if config.init_from else "random "
             warnings.append(
-                f"{config.steps:,} steps end inside the {learning_starts:,}-step random "
+                f"{config.steps:,} steps end inside the {learning_starts:,}-step {played}"
                 "warm-up: no gradient update will be made; lower --warmup-steps or raise --steps"
             )
         if config.steps < episode:
@@ -81,6 +83,10 @@ def plan_run(config: TrainConfig, run_dir: Path, resume: bool = False) -> RunPla
         run.check_matches(config.robot, config.algo)
         return RunPlan(run.config.resumed_with(config), run.path, True, run)
     resolved = config.resolved()
+    if resolved.init_from is not None:
+        source = open_init_source(resolved.init_from, resolved.robot)
+        check_fits(source.run.config, resolved)
+        resolved = dataclasses.replace(resolved, init_from=str(source.checkpoint.resolve()))
     get_robot(resolved.robot)
     env_id_for(resolved.robot, discrete=get_algo(resolved.algo).discrete)
     return RunPlan(resolved, Path(run_dir), False)
@@ -110,7 +116,11 @@ def plan_from_options(
             raise ValueError("--config sets up a new run; --resume goes on with the run's own")
         return _plan_resume(RunDir.open(run_dir), robot, given, names)
     from_file = read_config_file(config_file, robot) if config_file else {}
-    config = TrainConfig(robot=robot, **{**from_file, **given})
+    fields = {**from_file, **given}
+    if fields.get("init_from") is not None:
+        source = open_init_source(fields["init_from"], robot)
+        fields = {**fine_tuning_fields(source.run.config, fields, names), **fields}
+    config = TrainConfig(robot=robot, **fields)
     if discrete and not get_algo(config.algo).discrete:
         raise ValueError(
             f"{config.algo} needs continuous actions; on the discrete env use "
