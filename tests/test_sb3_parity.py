@@ -114,8 +114,12 @@ def random_batches(count: int, rows: int = 64) -> list[Batch]:
 def test_td3_update_is_sb3s(fast_path: bool, tolerance: float) -> None:
     """Same weights, batches and target noise: the autograd reference lands on SB3's
     weights bit for bit, the hand-written path within float32 rounding (its sums run in
-    another order; over hundreds of updates Adam amplifies that as any perturbation)."""
-    config = TrainConfig(algo="td3", hidden=HIDDEN, fast_path=fast_path).resolved()
+    another order; over hundreds of updates Adam amplifies that as any perturbation). Both in
+    float32: where the CPU has native bfloat16 (AMX, AVX512-BF16) the fast path's auto
+    precision is bfloat16, whose first Adam steps already part from SB3's by ±lr."""
+    config = TrainConfig(
+        algo="td3", hidden=HIDDEN, fast_path=fast_path, matmul_precision="float32"
+    ).resolved()
     torch.manual_seed(0)
     agent = make_agent(config, build_policy(config), np.random.default_rng(0))
     model = sb3_td3(scaled_pendulum(), buffer_size=10)
