@@ -167,7 +167,7 @@ def test_train_cli_compile(tmp_path: Path) -> None:
     run = RunDir.open(tmp_path / "run")
     assert run.config.compile_update
     # compiling does not shape the run: a resume may switch it off
-    more = ["train", "pendulum", "--steps", "180", *run_dir, "--resume", "--quiet"]
+    more = ["train", "pendulum", "--steps", "180", *run_dir, "--resume", "--no-compile", "--quiet"]
     resumed = CliRunner().invoke(main, more)
     assert resumed.exit_code == 0, resumed.output
     assert not RunDir.open(tmp_path / "run").config.compile_update

@@ -114,3 +114,16 @@ def test_this_machine_has_a_compiler_where_ci_installs_one() -> None:
     from robotkit.train.cpu import compiler_available
 
     assert compiler_available()  # .ci/run installs g++ and python3-dev
+
+
+def test_a_cxx_that_is_set_is_the_only_compiler_that_counts(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Inductor calls ``$CXX`` where it is set: a broken one means no compiler, even with
+    g++ on the PATH (auto then trains eagerly instead of failing at the first update)."""
+    from robotkit.train.cpu import compiler_available
+
+    monkeypatch.setenv("CXX", "/nonexistent/c++")
+    assert not compiler_available()
+    monkeypatch.setenv("CXX", "g++")
+    assert compiler_available()

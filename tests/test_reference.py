@@ -29,6 +29,9 @@ LR = 3e-4
 
 
 def fast_agent(algo: str, adam_eps: float = 1e-8, **changes: object) -> Any:
+    """The agent of ``algo``, in float32 and eager unless ``changes`` say otherwise (on a CPU
+    with native bfloat16 the defaults would be bfloat16 and compiled)."""
+    changes = {"matmul_precision": "float32", "compile_update": False, **changes}
     config = TrainConfig(algo=algo, hidden=(64, 64), **changes).resolved()  # type: ignore[arg-type]
     torch.manual_seed(0)
     agent = make_agent(config, build_policy(config), np.random.default_rng(0))

@@ -74,8 +74,10 @@ def cpu_info(cpuinfo: Path = Path("/proc/cpuinfo")) -> CpuInfo:
 
 def compiler_available() -> bool:
     """Whether ``torch.compile``'s CPU backend can build here: a C++ compiler (``$CXX``,
-    g++, clang++ or c++) and the Python headers it compiles against."""
-    compilers = [os.environ.get("CXX", ""), "g++", "clang++", "c++"]
-    has_compiler = any(name and shutil.which(name) for name in compilers)
+    g++, clang++ or c++) and the Python headers it compiles against. A ``$CXX`` that is set
+    is the one inductor calls, so then only it counts."""
+    chosen = os.environ.get("CXX", "")
+    compilers = [chosen] if chosen else ["g++", "clang++", "c++"]
+    has_compiler = any(shutil.which(name) for name in compilers)
     headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
     return bool(has_compiler) and headers.is_file()
