@@ -73,14 +73,15 @@ def test_each_trial_is_a_run_with_its_settings_and_its_last_evaluations_as_value
 @pytest.mark.slow  # about 10 s
 def test_a_trial_below_the_threshold_is_stopped_with_its_checkpoint(tmp_path: Path) -> None:
     """Every pendulum return is negative: --prune-below 0 stops the trial at its first
-    evaluation (step 200), by a Ctrl-C, so its run keeps a checkpoint to resume from."""
+    evaluation (step 200), by a Ctrl-C, so its run keeps a checkpoint to resume from. The
+    trial is long (6,000 steps): a fast CPU ran a 600-step one to its end before the Ctrl-C."""
     code, output = tune(tmp_path / "study", "--trials", "1", "--prune-below", "0",
-                        "--option", "checkpoint-interval=200")  # fmt: skip
+                        "--option", "checkpoint-interval=200", steps=6000)  # fmt: skip
     assert code == 0, output
     (trial,) = study(tmp_path / "study").trials
     assert trial.state.name == "PRUNED" and "pruned at step 200" in output
     run = RunDir.open(tmp_path / "study" / trial.user_attrs["run_dir"])
-    assert 200 <= int(run.checkpoint_path().name.removeprefix("step_")) < 600
+    assert 200 <= int(run.checkpoint_path().name.removeprefix("step_")) < 6000
 
 
 def test_a_param_is_a_numeric_range_or_a_list_of_choices() -> None:
