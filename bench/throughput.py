@@ -249,7 +249,11 @@ def update_gflop(algo: str, encoder_hidden: int = PAPER_WIDTH) -> float:
     from robotkit.agents.policy import build_policy
     from robotkit.train.loop import make_agent
 
-    config = TrainConfig(algo=algo, encoder_hidden=encoder_hidden).resolved()
+    # eager float32: the counter is a dispatch mode, which torch.compile refuses (and auto
+    # compiles where bfloat16 is native)
+    config = TrainConfig(
+        algo=algo, encoder_hidden=encoder_hidden, matmul_precision="float32", compile_update=False
+    ).resolved()
     assert config.batch_size is not None and config.policy_delay == 2
     policy = build_policy(config)
     agent = make_agent(config, policy, np.random.default_rng(0))
