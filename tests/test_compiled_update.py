@@ -303,3 +303,33 @@ def test_a_stop_signal_is_held_until_the_compile_is_done() -> None:
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_a_stop_signal_during_compiled_updates_stops_them_as_ctrl_c() -> None:
+    """Ctrl-C while compiled updates run (each unguarded after the first) must raise the
+    KeyboardInterrupt that stops a run. A handler run inside such a call was a new frame
+    to dynamo, which the unguarded stance refused: "Recompilation triggered" instead (one
+    ``robotkit train`` in four on a Zen 4 EPYC). The signals land at random points, most of
+    them inside a compiled call, where the update spends its time."""
+    import signal
+    import threading
+
+    agent = _agent("td3", "float32", True, (32, 32))
+    batches = _batches(agent.policy.encoder.feature_dim, 4)
+    for step, batch in enumerate(batches):  # compiled, guarded once
+        agent.update(batch, step)
+
+    def interrupt(signum: int, frame: object) -> None:  # a Python handler, as train's
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = signal.signal(signal.SIGINT, interrupt)
+    try:
+        for delay_s in (0.011, 0.023, 0.037, 0.051, 0.067):
+            timer = threading.Timer(delay_s, signal.raise_signal, (signal.SIGINT,))
+            with pytest.raises(KeyboardInterrupt):
+                timer.start()
+                for step in range(10**6):
+                    agent.update(batches[step % 4], step)
+            timer.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)

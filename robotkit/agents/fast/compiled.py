@@ -44,12 +44,13 @@ HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 @contextlib.contextmanager
 def signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back while ``torch.compile`` compiles, then delivered to the
-    handlers there were. The compiler catches an exception raised inside it (the
-    KeyboardInterrupt that stops a run) and carries on without a graph, and the next
-    unguarded call then fails ("Recompilation triggered with skip_guard_eval_unsafe
-    stance") instead of the run stopping with its checkpoint. Only the main thread can set
-    handlers: elsewhere (the background learner) this holds nothing."""
+    """SIGINT and SIGTERM held back while ``torch.compile`` compiles or a compiled graph
+    runs, then delivered to the handlers there were. The compiler catches an exception
+    raised inside it (the KeyboardInterrupt that stops a run) and carries on without a
+    graph, and the next unguarded call then fails ("Recompilation triggered with
+    skip_guard_eval_unsafe stance") instead of the run stopping with its checkpoint. Only
+    the main thread can set handlers: elsewhere (the background learner) this holds
+    nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -100,7 +101,10 @@ class CompiledStep(Generic[S, T]):
             with signals_held():
                 result = self._compile_and_call(batch, noise)
         elif shapes == self._checked_shapes:
-            with self._unguarded:
+            # held here too: a handler that runs inside the unguarded call (Ctrl-C's) is a
+            # new frame to dynamo, which that stance refuses to compile ("Recompilation
+            # triggered"), so the run would fail instead of stopping with its checkpoint
+            with signals_held(), self._unguarded:
                 return self._graph(*self._leaves, *batch, noise)
         else:
             with signals_held():  # the guards may fail and recompile
