@@ -52,31 +52,44 @@ class InitSource:
     checkpoint: Path
 
 
-def open_init_source(path: str | Path, robot: str) -> InitSource:
-    """The run and checkpoint that ``path`` names: a run folder (its newest intact
-    checkpoint) or one of its ``checkpoints/step_*`` folders. ValueError, naming the folder,
-    if it is neither, holds no intact checkpoint or trains another robot."""
+def init_source_run(path: str | Path, robot: str) -> RunDir:
+    """The run that ``path`` names (a run folder, or one of its ``checkpoints/step_*``
+    folders), its checkpoints not read; ValueError, naming the folder, if it is no run or
+    trains another robot."""
     folder = Path(path)
-    if folder.parent.name == "checkpoints" and folder.name.startswith(STEP_PREFIX):
-        run = RunDir.open(folder.parent.parent)
+    run = RunDir.open(folder.parent.parent if _is_checkpoint(folder) else folder)
+    if run.config.robot != robot:
+        raise ValueError(f"--init-from {folder} is a {run.config.robot} run, not {robot}")
+    return run
+
+
+def open_init_source(path: str | Path, robot: str) -> InitSource:
+    """The run and the checkpoint that ``path`` names: a run folder's newest intact
+    checkpoint, or the ``checkpoints/step_*`` folder itself, checked (its files hashed:
+    once, when the run is planned). ValueError, naming the folder, if it is no run, trains
+    another robot or holds no intact checkpoint."""
+    folder = Path(path)
+    run = init_source_run(folder, robot)
+    if _is_checkpoint(folder):
         check_checkpoint(folder)
         checkpoint: Path | None = folder
     else:
-        run = RunDir.open(folder)
         checkpoint = run.intact_checkpoint()
     if checkpoint is None:
         raise ValueError(f"--init-from {folder}: the run has no checkpoint yet to start from")
-    if run.config.robot != robot:
-        raise ValueError(f"--init-from {folder} is a {run.config.robot} run, not {robot}")
     return InitSource(run, checkpoint)
+
+
+def _is_checkpoint(folder: Path) -> bool:
+    return folder.parent.name == "checkpoints" and folder.name.startswith(STEP_PREFIX)
 
 
 def fine_tuning_fields(
     source: TrainConfig, given: Mapping[str, Any], option_names: Mapping[str, str]
 ) -> dict[str, Any]:
     """The TrainConfig fields a run started ``--init-from`` the run of ``source`` takes from
-    it (those not ``given``); ValueError naming the first option
-    ``given`` that differs from the source's."""
+    it (those not ``given``); ValueError naming the first option ``given`` that differs
+    from the source's (``option_names``: field → how the message names it)."""
     fields: dict[str, Any] = {}
     for name in INHERITED_FIELDS:
         theirs = getattr(source, name)
@@ -94,13 +107,8 @@ def fine_tuning_fields(
 def check_fits(source: TrainConfig, config: TrainConfig) -> None:
     """ValueError naming the first network-shaping field where ``config`` (a script's,
     which did not go through :func:`fine_tuning_fields`) differs from ``source``."""
-    for name in INHERITED_FIELDS:
-        mine, theirs = getattr(config, name), getattr(source, name)
-        if _normalised(mine) != _normalised(theirs):
-            raise ValueError(
-                f"{name} = {_shown(mine)} differs from the --init-from run's {_shown(theirs)}: "
-                "a fine-tuned run keeps its source's networks"
-            )
+    shaping = {name: getattr(config, name) for name in INHERITED_FIELDS}
+    fine_tuning_fields(source, shaping, {name: f"{name} =" for name in INHERITED_FIELDS})
 
 
 def _normalised(value: Any) -> Any:

@@ -51,7 +51,7 @@ from robotkit.train.handlers import (
     Progress,
     ProgressReport,
 )
-from robotkit.train.init_from import open_init_source
+from robotkit.train.init_from import init_source_run
 from robotkit.train.learner import BackgroundLearner
 from robotkit.train.link import DeviceLink
 from robotkit.train.plan import RunPlan, plan_run
@@ -321,10 +321,10 @@ class Trainer:
         return source.load_encoder()
 
     def _init_source(self) -> RunDir | None:
-        """The run whose checkpoint ``--init-from`` names, if any."""
+        """The run whose checkpoint ``--init-from`` names, if any (the plan checked it)."""
         if self.config.init_from is None:
             return None
-        return open_init_source(self.config.init_from, self.config.robot).run
+        return init_source_run(self.config.init_from, self.config.robot)
 
     def _seed_run(self) -> RunDir | None:
         """The run whose replay ``--seed-replay`` names, if it names a run."""
@@ -340,17 +340,7 @@ class Trainer:
     def _start_from(self, checkpoint: Path) -> None:
         """Load the networks and optimiser state of ``checkpoint`` (``--init-from``): not
         its step, random generators or replay, which are this run's own."""
-        policy_state, agent_state, _ = self.run.load_checkpoint(checkpoint)
-        try:
-            self.policy.load_state_dict(policy_state)
-        except RuntimeError as error:
-            raise ValueError(
-                f"{checkpoint / 'policy.pt'} does not fit this run: {error}"
-            ) from error
-        try:
-            self.agent.load_state_dict(agent_state["agent"])
-        except (KeyError, TypeError, RuntimeError, ValueError) as error:
-            raise ValueError(f"{checkpoint / 'agent.pt'} does not fit this run: {error}") from error
+        self._load_networks(checkpoint)
         log.info("networks and optimiser state from %s", checkpoint)
 
     def _seed_source(self, seed_replay: str) -> Path:
@@ -436,13 +426,8 @@ class Trainer:
     def _restore(self, folder: Path) -> None:
         """Continue from the (checked, ``RunDir.intact_checkpoint``) checkpoint in
         ``folder``; ValueError naming the file whose content does not fit this run."""
-        policy_state, agent_state, state = self.run.load_checkpoint(folder)
+        agent_state, state = self._load_networks(folder)
         try:
-            self.policy.load_state_dict(policy_state)
-        except RuntimeError as error:
-            raise ValueError(f"{folder / 'policy.pt'} does not fit this run: {error}") from error
-        try:
-            self.agent.load_state_dict(agent_state["agent"])
             torch.set_rng_state(agent_state["torch_rng"])
         except (KeyError, TypeError, RuntimeError) as error:
             raise ValueError(f"{folder / 'agent.pt'} does not fit this run: {error}") from error
@@ -462,6 +447,21 @@ class Trainer:
             detail = first_line(error)
             raise ValueError(f"{folder / 'replay'} cannot be read back: {detail}") from error
         self.run.truncate_metrics(self.step)
+
+    def _load_networks(self, folder: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Load the policy's and the agent's weights and optimiser state from the checkpoint
+        in ``folder`` (this run's or, fine-tuning, another's); (the agent file's whole
+        content, the trainer state). ValueError naming the file that does not fit."""
+        policy_state, agent_state, state = self.run.load_checkpoint(folder)
+        try:
+            self.policy.load_state_dict(policy_state)
+        except RuntimeError as error:
+            raise ValueError(f"{folder / 'policy.pt'} does not fit this run: {error}") from error
+        try:
+            self.agent.load_state_dict(agent_state["agent"])
+        except (KeyError, TypeError, RuntimeError) as error:
+            raise ValueError(f"{folder / 'agent.pt'} does not fit this run: {error}") from error
+        return agent_state, state
 
     def save_checkpoint(self) -> Path:
         """Write a checkpoint of the current step (atomic; see ``RunDir``)."""

@@ -20,7 +20,12 @@ from robotkit.envs import env_id_for
 from robotkit.robots import get_robot
 from robotkit.train.config import RESUMABLE_FIELDS, TrainConfig
 from robotkit.train.config_file import read_config_file
-from robotkit.train.init_from import check_fits, fine_tuning_fields, open_init_source
+from robotkit.train.init_from import (
+    check_fits,
+    fine_tuning_fields,
+    init_source_run,
+    open_init_source,
+)
 from robotkit.train.rundir import RunDir
 
 NOT_CHANGED_BY_A_RESUME = frozenset({"robot", "algo"})
@@ -118,8 +123,8 @@ def plan_from_options(
     from_file = read_config_file(config_file, robot) if config_file else {}
     fields = {**from_file, **given}
     if fields.get("init_from") is not None:
-        source = open_init_source(fields["init_from"], robot)
-        fields = {**fine_tuning_fields(source.run.config, fields, names), **fields}
+        source = init_source_run(fields["init_from"], robot)  # plan_run checks its checkpoint
+        fields = {**fine_tuning_fields(source.config, fields, names), **fields}
     config = TrainConfig(robot=robot, **fields)
     if discrete and not get_algo(config.algo).discrete:
         raise ValueError(

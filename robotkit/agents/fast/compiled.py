@@ -97,17 +97,18 @@ class CompiledStep(Generic[S, T]):
         if state is not self._state:
             self._gather(state)
         shapes = (*(tensor.shape for tensor in batch), noise.shape)
-        if self._graph is None:
-            with signals_held():
+        # every call holds the stop signals: one that compiles (or whose guards fail and
+        # recompile) would swallow a KeyboardInterrupt, and a handler that runs inside an
+        # unguarded call (Ctrl-C's) is a new frame to dynamo, which that stance refuses to
+        # compile ("Recompilation triggered"): either way the run would fail instead of
+        # stopping with its checkpoint
+        with signals_held():
+            if self._graph is None:
                 result = self._compile_and_call(batch, noise)
-        elif shapes == self._checked_shapes:
-            # held here too: a handler that runs inside the unguarded call (Ctrl-C's) is a
-            # new frame to dynamo, which that stance refuses to compile ("Recompilation
-            # triggered"), so the run would fail instead of stopping with its checkpoint
-            with signals_held(), self._unguarded:
-                return self._graph(*self._leaves, *batch, noise)
-        else:
-            with signals_held():  # the guards may fail and recompile
+            elif shapes == self._checked_shapes:
+                with self._unguarded:
+                    return self._graph(*self._leaves, *batch, noise)
+            else:
                 result = self._graph(*self._leaves, *batch, noise)
         self._checked_shapes = shapes
         return result
