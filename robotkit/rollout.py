@@ -41,6 +41,9 @@ class RolloutPolicy:
     path: Path | None = None
     model: str | None = None
     clairvoyant: bool = False
+    planner_design: Any = None
+    """The planner's :class:`~robotkit.control.mpc.MpcDesign` (None: its defaults), for
+    benches that search for a tighter bound (``bench/planner_bound.py``)."""
 
     @classmethod
     def parse(cls, text: str, model: str | None = None, clairvoyant: bool = False) -> RolloutPolicy:
@@ -126,7 +129,10 @@ class RolloutPolicy:
         else:
             model = planning_twin(self.model or "twin")
         controller = MpcController(
-            model, discrete=discrete, clairvoyant_twin=twin if self.clairvoyant else None
+            model,
+            self.planner_design,
+            discrete=discrete,
+            clairvoyant_twin=twin if self.clairvoyant else None,
         )
         return ControllerPolicy(controller)
 

@@ -50,6 +50,37 @@ def test_the_plan_predicts_the_twin_exactly_from_its_own_state() -> None:
     env.close()
 
 
+def test_the_clairvoyant_plan_predicts_the_hardware_preset_exactly() -> None:
+    """On ``twin://hardware`` too: the episode's sagging servo, the deadband and the
+    log-normal latencies are what the clairvoyant planner rolls out."""
+    env = gym.make("robotkit/Pendulum-v0", device="twin://hardware")
+    twin = env.unwrapped.device  # type: ignore[attr-defined]
+    planning_model = TwinModel.from_twin(twin)  # before the episode's sag is drawn
+    observation, _ = env.reset(seed=100)
+    assert twin.supply_factor < 1.0 and twin.realism.servo_deadband_rad > 0.0
+    design = MpcDesign(horizon_periods=10, planner_timestep_s=0.005)
+    controller = MpcController(planning_model, design, clairvoyant_twin=twin)
+    controller.reset()
+    start = controller._start(observation, 0.0, 0.0)
+    planner = controller.planner
+    np.testing.assert_array_equal(
+        planner.model.actuator_forcerange, twin.plant.model.actuator_forcerange
+    )
+    # small moves about a held target: the deadband holds some, the latencies vary
+    plan = 0.3 + np.cumsum(np.random.default_rng(1).normal(0.0, 0.01, (1, 10)), axis=1)
+    rolled = planner.roll(plan, start)
+    pendulum = twin.plant.joint_qpos_address("pendulum")
+    held = []
+    for period in range(10):
+        before = float(twin.plant.data.ctrl[0])
+        twin.step(plan[0, period : period + 1])
+        held.append(float(twin.plant.data.ctrl[0]) == before)
+        predicted = rolled.states[0, (period + 1) * planner.substeps - 1]
+        assert predicted[1 + pendulum] == pytest.approx(twin.plant.data.qpos[pendulum], abs=1e-9)
+    assert any(held) and not all(held)
+    env.close()
+
+
 def test_discrete_plans_move_the_command_as_the_mcu_does() -> None:
     planner = MpcPlanner(MpcDesign(horizon_periods=12), TwinModel.from_twin(twin_of()), True)
     plan = np.array([[4, 4, 4, 3, 2, 1, 0, 0, 0, 0, 0, 0]], dtype=float)

@@ -7,15 +7,18 @@ reports, by the cross-entropy method (CEM, the class of MJPC's sampling planners
    velocities the board derives (averages over the last period) corrected by what the
    model said the period's end-minus-average velocity would be (the last plan's first
    period), and the servo set point the MCU reports. With ``clairvoyant`` the planner reads
-   the twin's own physics and the latencies its noise generator will draw instead: a bound
-   for a controller that knows everything, not a controller a board can run.
+   the twin's own physics, the latencies its noise generator will draw and the servo's
+   target instead, and plans on the model the twin drew for the episode (a sagging
+   supply's torque, randomised draws): a bound for a controller that knows everything,
+   not a controller a board can run.
 2. **Sample.** Plans are ``horizon_periods`` actions; each sample is the nominal plan plus
    Gaussian noise on knots ``knot_periods`` apart (linear in between, so plans are smooth),
    clipped to the MCU's soft limit (±0.9: a set point past it is a safety trip). A discrete
    twin's plans are action indices, drawn from per-period categorical distributions.
 3. **Roll out.** All samples at once with ``mujoco.rollout``, through what lies between the
    host and the servo: the old set point holds for the latency, then the MCU's exponential
-   filter moves it by ``α·(u − f)``, 6 physics substeps of 10 ms to the 60 ms period.
+   filter moves it by ``α·(u − f)`` (a move inside the servo's deadband is ignored, as the
+   servo ignores it), 6 physics substeps of 10 ms to the 60 ms period.
 4. **Score.** The reward's own cost, θ² + 0.5·ω² per period with ω the period's average (as
    the board derives it), plus a penalty where that average nears the 2 rev/s spin limit.
    A plan that reaches the catch (``capture_angle_rad``) is scored as the LQR will fly it
@@ -138,6 +141,9 @@ class TwinModel:
     filter_alpha: float
     latency_s: float
     """The mean host-to-servo latency."""
+    servo_deadband_rad: float = 0.0
+    """The servo ignores a new set point this close to the one it holds
+    (``TwinRealism.servo_deadband_rad``: ``twin://hardware``'s 8 µs of pulse width)."""
 
     @classmethod
     def from_twin(cls, twin: Any) -> TwinModel:
@@ -146,6 +152,7 @@ class TwinModel:
             copy.deepcopy(twin.plant.model),
             twin.mcu_config.filter_alpha,
             twin.realism.action_latency_s,
+            twin.realism.servo_deadband_rad,
         )
 
 
@@ -163,6 +170,9 @@ class PlanStart:
     """The MCU's unfiltered command (a discrete action moves it by its step)."""
     latency_steps: np.ndarray | None = None
     """Physics steps of latency in each coming period (clairvoyant); None: the mean."""
+    servo_target: float | None = None
+    """The servo's own target now, in rad (clairvoyant: inside the deadband it can lag the
+    set point); None: the set point's."""
 
 
 @dataclass
@@ -201,9 +211,8 @@ class MpcPlanner:
         self.design = design
         self.discrete = discrete
         self.alpha = twin.filter_alpha
-        self.model = copy.deepcopy(twin.model)
-        self.model.opt.timestep = design.planner_timestep_s
-        self.data = mujoco.MjData(self.model)
+        self.deadband = twin.servo_deadband_rad
+        self.use_model(twin.model)
         self.substeps = max(1, round(PENDULUM.control_period_s / design.planner_timestep_s))
         self.mean_late = min(self.substeps, round(twin.latency_s / design.planner_timestep_s))
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -212,7 +221,6 @@ class MpcPlanner:
         self._velocity = 1 + self.model.nq
         self._knots = _knot_weights(design.horizon_periods, design.knot_periods)
         self._rng = np.random.default_rng(design.seed)
-        self._omega_n2, _ = _pendulum_figures(self.model)
         balance = SwingUpDesign(latency_s=twin.latency_s, filter_alpha=twin.filter_alpha)
         self.balancer = Balancer(balance, twin.model)
         """The LQR that balances once the plan is caught (designed on the twin's own model)."""
@@ -225,6 +233,15 @@ class MpcPlanner:
 
     def reset(self) -> None:
         self.nominal = None
+
+    def use_model(self, model: mujoco.MjModel) -> None:
+        """Plan on a copy of ``model`` from now on, at the planner's own physics step: a
+        clairvoyant planner takes the twin's model of each episode (its supply's sag and
+        any randomised draws)."""
+        self.model = copy.deepcopy(model)
+        self.model.opt.timestep = self.design.planner_timestep_s
+        self.data = mujoco.MjData(self.model)
+        self._omega_n2, _ = _pendulum_figures(self.model)
 
     # -- the pieces ---------------------------------------------------------------------
     def _initial_state(self, start: PlanStart) -> np.ndarray:
@@ -266,21 +283,24 @@ class MpcPlanner:
         return set_points, trips
 
     def controls(self, set_points: np.ndarray, start: PlanStart) -> np.ndarray:
-        """Servo targets (rad) at every physics step: each period's old set point for the
-        latency, then the new one."""
+        """Servo targets (rad) at every physics step: each period's old target for the
+        latency, then the new set point's, unless it lies inside the servo's deadband of
+        the target held."""
         count, horizon = set_points.shape
         steps = self.substeps
         controls = np.empty((count, horizon * steps, 1))
         late = start.latency_steps
-        previous = np.full(count, start.set_point)
+        held = start.set_point * ARM_RANGE_RAD if start.servo_target is None else start.servo_target
+        previous = np.full(count, held)
         for period in range(horizon):
             first = period * steps
             delay = self.mean_late if late is None else int(late[period])
-            controls[:, first : first + delay, 0] = (previous * ARM_RANGE_RAD)[:, None]
-            controls[:, first + delay : first + steps, 0] = (set_points[:, period] * ARM_RANGE_RAD)[
-                :, None
-            ]
-            previous = set_points[:, period]
+            target = set_points[:, period] * ARM_RANGE_RAD
+            if self.deadband:
+                target = np.where(np.abs(target - previous) < self.deadband, previous, target)
+            controls[:, first : first + delay, 0] = previous[:, None]
+            controls[:, first + delay : first + steps, 0] = target[:, None]
+            previous = target
         return controls
 
     def roll(self, plans: np.ndarray, start: PlanStart) -> Rollouts:
@@ -571,6 +591,7 @@ class MpcController:
         self._correction: np.ndarray | None = None
         self._raw_command = 0.0
         self._previous_set_point: float | None = None
+        self._episode_model_taken = False
 
     def reset(self) -> None:
         """Start of an episode: forget the plan and the estimates."""
@@ -578,6 +599,7 @@ class MpcController:
         self.balancing = False
         self._correction = None
         self._previous_set_point = None
+        self._episode_model_taken = False
 
     def act(self, observation: np.ndarray) -> Any:
         theta = math.atan2(float(observation[1]), float(observation[0]))
@@ -617,6 +639,9 @@ class MpcController:
 
     def _start(self, observation: np.ndarray, theta: float, omega: float) -> PlanStart:
         if self.twin is not None:
+            if not self._episode_model_taken:  # the twin drew this episode's model at reset
+                self.planner.use_model(self.twin.plant.model)
+                self._episode_model_taken = True
             return clairvoyant_start(self.twin, self.design.horizon_periods, self.planner)
         velocity = np.array([observation[4], omega], dtype=float)
         if self._correction is not None:
@@ -668,4 +693,5 @@ def clairvoyant_start(twin: Any, periods: int, planner: MpcPlanner) -> PlanStart
         set_point=float(twin.mcu.filter.value),
         raw_command=float(twin.mcu.raw_command),
         latency_steps=steps.astype(int),
+        servo_target=float(data.ctrl[0]),
     )
