@@ -51,8 +51,8 @@ def envs() -> None:
 @click.option(
     "--clairvoyant",
     is_flag=True,
-    help="--policy mpc: plan on the twin's exact state and future latencies (a bound, twin "
-    "devices only).",
+    help="--policy mpc: plan on the twin's exact state, future latencies and the model it "
+    "drew for the episode (a bound, twin devices only).",
 )
 @click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=int)
