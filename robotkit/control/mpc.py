@@ -143,7 +143,7 @@ class TwinModel:
     """The mean host-to-servo latency."""
     servo_deadband_rad: float = 0.0
     """The servo ignores a new set point this close to the one it holds
-    (``TwinRealism.servo_deadband_rad``: ``twin://hardware``'s 8 µs of pulse width)."""
+    (``TwinRealism.servo_deadband_rad``: ``twin://hardware``'s 0.5°, a 5 µs pulse)."""
 
     @classmethod
     def from_twin(cls, twin: Any) -> TwinModel:
