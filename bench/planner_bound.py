@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from robotkit.control.mpc import MpcDesign
-from robotkit.rollout import RolloutPolicy, run_rollout
+from robotkit.robots.pendulum import PENDULUM
+from robotkit.rollout import PlanningTime, RolloutPolicy, run_rollout
 
 
 def one_seed(device: str, seed: int, episodes: int, clairvoyant: bool, design: MpcDesign) -> dict:
@@ -34,12 +35,12 @@ def one_seed(device: str, seed: int, episodes: int, clairvoyant: bool, design: M
     policy = RolloutPolicy("mpc", clairvoyant=clairvoyant, planner_design=design)
     began = time.perf_counter()
     results = list(run_rollout("pendulum", policy, episodes, seed=seed, device=device))
-    planning = [t for result in results for t in result.planning_s]
+    planning = PlanningTime.of(results, PENDULUM.control_period_s)
     return {
         "seed": seed,
         "returns": [round(result.episode_return, 2) for result in results],
         "upright_from": [result.upright_from for result in results],
-        "planning_ms_mean": round(1e3 * float(np.mean(planning)), 1) if planning else None,
+        "planning_ms_mean": round(1e3 * planning.mean_s, 1) if planning else None,
         "wall_s": round(time.perf_counter() - began, 1),
     }
 
