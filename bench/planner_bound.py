@@ -11,6 +11,13 @@ search settings (``robotkit.control.mpc.MpcDesign``) as given. ``--clairvoyant``
 the twin's exact state, its future latencies and the episode's drawn model (the sag): the
 bound a learned policy is held to. Prints one row per seed and the mean over all episodes;
 ``--out FILE.json`` keeps the per-episode returns. Prints figures, asserts nothing.
+
+``--discrete-steps FAST SLOW`` plans the discrete twin with the five actions' command steps
+set to (−FAST, −SLOW, 0, SLOW, FAST) in this process's pendulum spec and planner alike (the
+firmware's are 0.2 and 0.05, ``kPendulumDiscreteActions``): an experiment on the action set,
+not a kit option.
+
+    python bench/planner_bound.py --device twin --seeds 100 --episodes 5 --discrete-steps 0.5 0.1
 """
 
 from __future__ import annotations
@@ -25,16 +32,42 @@ from typing import Any
 
 import numpy as np
 
+import robotkit.control.mpc as mpc
 from robotkit.control.mpc import MpcDesign
 from robotkit.robots.pendulum import PENDULUM
 from robotkit.rollout import PlanningTime, RolloutPolicy, run_rollout
 
 
-def one_seed(device: str, seed: int, episodes: int, clairvoyant: bool, design: MpcDesign) -> dict:
+def use_discrete_steps(fast: float, slow: float) -> None:
+    """Give the five discrete actions the command steps (−fast, −slow, 0, slow, fast), in the
+    pendulum spec (the twin's MCU reads it) and the planner's copy of it."""
+    actions = tuple(
+        dataclasses.replace(action, command_delta=delta)
+        for action, delta in zip(
+            PENDULUM.discrete_actions, (-fast, -slow, 0.0, slow, fast), strict=True
+        )
+    )
+    object.__setattr__(PENDULUM, "discrete_actions", actions)  # a frozen spec: this process only
+    mpc._DELTAS = np.array([action.command_delta for action in actions])
+
+
+def one_seed(
+    device: str,
+    seed: int,
+    episodes: int,
+    clairvoyant: bool,
+    design: MpcDesign,
+    discrete_steps: tuple[float, float] | None = None,
+) -> dict:
     """The planner's episodes from ``seed`` on ``device``: returns, upright steps, timing."""
+    if discrete_steps is not None:
+        use_discrete_steps(*discrete_steps)
     policy = RolloutPolicy("mpc", clairvoyant=clairvoyant, planner_design=design)
     began = time.perf_counter()
-    results = list(run_rollout("pendulum", policy, episodes, seed=seed, device=device))
+    discrete = discrete_steps is not None
+    results = list(
+        run_rollout("pendulum", policy, episodes, seed=seed, device=device, discrete=discrete)
+    )
     planning = PlanningTime.of(results, PENDULUM.control_period_s)
     return {
         "seed": seed,
@@ -65,6 +98,13 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, help="CEM iterations per period (default 2)")
     parser.add_argument("--horizon", type=int, help="periods each plan looks ahead (default 30)")
     parser.add_argument("--elites", type=int, help="elite plans per iteration (default 6)")
+    parser.add_argument(
+        "--discrete-steps",
+        type=float,
+        nargs=2,
+        metavar=("FAST", "SLOW"),
+        help="plan the discrete twin with these command steps (the firmware's: 0.2 0.05)",
+    )
     parser.add_argument("--jobs", type=int, default=1, help="seeds planned at once")
     parser.add_argument("--out", type=Path, help="write the figures to this JSON file")
     args = parser.parse_args()
@@ -76,7 +116,15 @@ def main() -> None:
     )
     with ProcessPoolExecutor(args.jobs) as pool:
         futures = [
-            pool.submit(one_seed, args.device, seed, args.episodes, args.clairvoyant, design)
+            pool.submit(
+                one_seed,
+                args.device,
+                seed,
+                args.episodes,
+                args.clairvoyant,
+                design,
+                tuple(args.discrete_steps) if args.discrete_steps else None,
+            )
             for seed in args.seeds
         ]
         rows = [future.result() for future in futures]
@@ -95,6 +143,7 @@ def main() -> None:
             "device": args.device,
             "clairvoyant": args.clairvoyant,
             "design": dataclasses.asdict(design),
+            "discrete_steps": args.discrete_steps,
             "seeds": rows,
             "mean": round(float(every.mean()), 1),
         }
