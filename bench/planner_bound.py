@@ -13,9 +13,9 @@ bound a learned policy is held to. Prints one row per seed and the mean over all
 ``--out FILE.json`` keeps the per-episode returns. Prints figures, asserts nothing.
 
 ``--discrete-steps FAST SLOW`` plans the discrete twin with the five actions' command steps
-set to (−FAST, −SLOW, 0, SLOW, FAST) in this process's pendulum spec and planner alike (the
-firmware's are 0.2 and 0.05, ``kPendulumDiscreteActions``): an experiment on the action set,
-not a kit option.
+set to (−FAST, −SLOW, 0, SLOW, FAST) in this process's pendulum spec, twin and planner alike
+(the kit's are 0.5 and 0.1 since protocol version 3, ``PENDULUM.discrete_actions``; 0.2 and
+0.05 before): an experiment on the action set.
 
     python bench/planner_bound.py --device twin --seeds 100 --episodes 5 --discrete-steps 0.5 0.1
 """
@@ -103,7 +103,7 @@ def main() -> None:
         type=float,
         nargs=2,
         metavar=("FAST", "SLOW"),
-        help="plan the discrete twin with these command steps (the firmware's: 0.2 0.05)",
+        help="plan the discrete twin with these command steps (the kit's: 0.5 0.1)",
     )
     parser.add_argument("--jobs", type=int, default=1, help="seeds planned at once")
     parser.add_argument("--out", type=Path, help="write the figures to this JSON file")

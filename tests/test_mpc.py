@@ -83,7 +83,7 @@ def test_the_clairvoyant_plan_predicts_the_hardware_preset_exactly() -> None:
 
 def test_discrete_plans_move_the_command_as_the_mcu_does() -> None:
     planner = MpcPlanner(MpcDesign(horizon_periods=12), TwinModel.from_twin(twin_of()), True)
-    plan = np.array([[4, 4, 4, 3, 2, 1, 0, 0, 0, 0, 0, 0]], dtype=float)
+    plan = np.array([[4, 3, 3, 2, 1, 0, 0, 3, 3, 2, 2, 2]], dtype=float)  # inside the limits
     start = PlanStart(np.zeros(2), np.zeros(2), set_point=0.0, raw_command=0.0)
     set_points, trips = planner.commands(plan, start)
     mcu = PendulumMcu()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import shutil
 import time
@@ -15,9 +16,11 @@ from broker import Mosquitto
 
 import robotkit  # noqa: F401 - registers the envs
 from robotkit.devices import DeviceError, DeviceTimeout, make_device
+from robotkit.devices.remote import make_mqtt_device
 from robotkit.devices.server import DeviceServer, ServerThread
 from robotkit.devices.transports.mqtt import MqttAddress, MqttTransport
 from robotkit.devices.twin import make_twin
+from robotkit.robots.base import DiscreteAction, RobotSpec
 from robotkit.robots.pendulum import PENDULUM
 
 pytestmark = pytest.mark.broker
@@ -79,6 +82,38 @@ def test_discrete_env_over_mqtt(mosquitto: Mosquitto, served: DeviceServer) -> N
         assert commands == sorted(commands) and commands[-1] > commands[0]
     finally:
         env.close()
+
+
+def _pendulum_with_steps(fast: float, slow: float) -> RobotSpec:
+    names = [action.name for action in PENDULUM.discrete_actions]
+    steps = (-fast, -slow, 0.0, slow, fast)
+    actions = tuple(DiscreteAction(n, d) for n, d in zip(names, steps, strict=True))
+    return dataclasses.replace(PENDULUM, discrete_actions=actions)
+
+
+def test_the_served_twin_keeps_the_hosts_settings_across_episodes(
+    mosquitto: Mosquitto, served: DeviceServer
+) -> None:
+    # a board keeps CONFIGURE's alpha and ACTION_TABLE's steps until it restarts; the twin
+    # builds a fresh MCU at each episode and must carry them over
+    spec = _pendulum_with_steps(0.3, 0.02)  # not the kit's ±0.5 / ±0.1: the host sent them
+    url = mosquitto.url(query=FAST + "&alpha=0.25")
+    with make_mqtt_device(spec, url, discrete=True) as device:
+        for seed in (1, 2):
+            held = float(device.reset(seed=seed).observation[5])
+            after = float(device.step(np.int64(4)).observation[5])  # right fast
+            assert after - held == pytest.approx(0.3 * 0.25, abs=1e-6)
+    assert served.twin.mcu_config.command_deltas == pytest.approx((-0.3, -0.02, 0, 0.02, 0.3))
+
+
+def test_the_served_twin_refuses_a_bad_table_and_keeps_its_own(
+    mosquitto: Mosquitto, served: DeviceServer
+) -> None:
+    spec = _pendulum_with_steps(1.5, 0.1)
+    with pytest.raises(DeviceError, match=r"refused the discrete action table .*BAD_VALUE"):
+        make_mqtt_device(spec, mosquitto.url(query=FAST), discrete=True)
+    kit_steps = tuple(action.command_delta for action in PENDULUM.discrete_actions)
+    assert served.twin.mcu_config.command_deltas == kit_steps
 
 
 def test_garbage_on_the_topics_is_counted_and_the_device_keeps_serving(

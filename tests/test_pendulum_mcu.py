@@ -83,11 +83,32 @@ def test_watchdog_holds_the_servo_when_actions_stop() -> None:
 
 def test_discrete_actions_move_the_command_by_their_table_step() -> None:
     mcu = PendulumMcu(PendulumMcuConfig(filter_alpha=1.0))
-    assert mcu.on_discrete_action(4, now_us=0) == pytest.approx(0.2)  # right fast
-    assert mcu.on_discrete_action(1, now_us=1) == pytest.approx(0.15)  # left slow
-    assert mcu.on_discrete_action(2, now_us=2) == pytest.approx(0.15)  # stop
+    assert mcu.on_discrete_action(4, now_us=0) == pytest.approx(0.5)  # right fast
+    assert mcu.on_discrete_action(1, now_us=1) == pytest.approx(0.4)  # left slow
+    assert mcu.on_discrete_action(2, now_us=2) == pytest.approx(0.4)  # stop
     with pytest.raises(ValueError, match="discrete action"):
         mcu.on_discrete_action(5, now_us=3)
+
+
+def test_the_discrete_table_is_the_mcus_configuration() -> None:
+    mcu = PendulumMcu(
+        PendulumMcuConfig(filter_alpha=1.0, command_deltas=(-0.3, -0.02, 0, 0.02, 0.3))
+    )
+    assert mcu.on_discrete_action(4, now_us=0) == pytest.approx(0.3)
+    assert mcu.on_discrete_action(1, now_us=1) == pytest.approx(0.28)
+
+
+@pytest.mark.parametrize(
+    ("steps", "message"),
+    [
+        ((-0.5, 0.0, 0.5), "5 actions, got 3"),
+        ((-1.5, -0.1, 0.0, 0.1, 1.5), "in \\[-1, 1\\], got -1.5"),
+        ((-0.5, -0.1, math.nan, 0.1, 0.5), "finite"),
+    ],
+)
+def test_a_bad_discrete_table_is_refused(steps: tuple[float, ...], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        PendulumMcuConfig(command_deltas=steps)
 
 
 def test_non_finite_action_is_refused() -> None:

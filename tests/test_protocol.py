@@ -219,7 +219,7 @@ def _good() -> bytes:
         (lambda b: b[:-3], "truncated"),
         (lambda b: b + bytes(200), "oversized"),
         (lambda b: b + b"\x00", "bad_length"),
-        (lambda b: bytes([3]) + b[1:], "wrong_version"),
+        (lambda b: bytes([m.PROTOCOL_VERSION + 1]) + b[1:], "wrong_version"),
         (lambda b: bytes([0]) + b[1:], "wrong_version"),
         (lambda b: b[:30] + bytes([b[30] ^ 0x10]) + b[31:], "bad_crc"),
         (lambda b: b[:20] + b"\xff\x00" + b[22:], "oversized"),

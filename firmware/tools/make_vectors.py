@@ -49,6 +49,7 @@ from robotkit.protocol import (
     AckStatus,
     Action,
     ActionDiscrete,
+    ActionTable,
     CalibrationData,
     Codec,
     Configure,
@@ -381,13 +382,13 @@ def pendulum_scenarios() -> list[Callable[[], PendulumScript]]:
 
     def discrete_actions() -> PendulumScript:
         s = PendulumScript("discrete_actions", filter_alpha=1.0)
-        assert s.discrete(0, 4) == 0.2
-        assert s.discrete(1, 1) == 0.15000000000000002
-        assert s.discrete(2, 2) == 0.15000000000000002
+        assert s.discrete(0, 4) == 0.5
+        assert s.discrete(1, 1) == 0.4
+        assert s.discrete(2, 2) == 0.4
         for k in range(6):
             s.discrete(3 + k, 4)
         assert s.mcu.filter.value == 0.9  # the soft limit also caps the raw command
-        assert s.discrete(10, 0) == 0.7
+        assert s.discrete(10, 0) == 0.4
         s.discrete(11, 5)
         s.discrete(12, -1)
         assert [step["rejected"] for step in s.steps[-2:]] == [True, True]
@@ -475,6 +476,8 @@ def _body_fields(body: Any) -> Json:
     fields: Json = {}
     if isinstance(body, Observation | Action):
         fields["values"] = [float(v) for v in np.asarray(body.values, dtype=np.float32)]
+    if isinstance(body, ActionTable):
+        fields["values"] = [float(v) for v in np.asarray(body.command_deltas, dtype=np.float32)]
     return fields
 
 
@@ -570,6 +573,12 @@ def codec_vectors() -> Json:
     )
     add("error_policy", pendulum, Error(ErrorCode.POLICY_WRONG_ROBOT, 0x29, 33, "wrong robot"), 37)
     add("error_no_policy", pendulum, Error(ErrorCode.NO_POLICY, 0x2A, 34, "no policy loaded"), 38)
+    # version 3: the discrete action table (stamped 3)
+    steps = tuple(action.command_delta for action in PENDULUM.discrete_actions)
+    tabled = add("action_table", pendulum, ActionTable(steps), 39)
+    assert tabled[0] == 3
+    add("action_table_out_of_range", pendulum, ActionTable((-1.5, -0.1, 0.0, 0.1, 1.5)), 40)
+    add("action_table_quadruped", quadruped, ActionTable(()), 41)  # the board says bad_value
 
     rejected: list[Json] = []
 
@@ -587,7 +596,7 @@ def codec_vectors() -> Json:
     reject("one_short", good[:-1])
     reject("truncated_payload", _packet(1, 0x10, b"\x00\x00", length=4))
     reject("too_long", bytes(200))
-    reject("wrong_version", _packet(1, 0x10, bytes(4), version=3))
+    reject("wrong_version", _packet(1, 0x10, bytes(4), version=4))
     reject("wrong_version_0", _packet(1, 0x20, b"", version=0))
     reject("wrong_version_first", bytes([0]) * 30)
     reject("length_over_max", _packet(1, 0x10, b"", length=129))
@@ -631,6 +640,12 @@ def codec_vectors() -> Json:
     reject("mode_empty", _packet(1, 0x2A, b"", version=2))
     reject("ack_status_5", _packet(1, 0x30, struct.pack("<BBII", 0x29, 5, 1, 1), version=2))
     reject("error_code_15", _packet(1, 0x32, struct.pack("<BBI", 15, 0, 0), version=2))
+    table_payload = struct.pack("<5f", -0.5, -0.1, 0.0, 0.1, 0.5)
+    reject("action_table_as_version_2", _packet(1, 0x2B, table_payload, version=2))
+    reject("action_table_four_steps", _packet(1, 0x2B, table_payload[:16], version=3))
+    with_nan = table_payload[:16] + struct.pack("<f", math.nan)
+    reject("action_table_nan", _packet(1, 0x2B, with_nan, version=3))
+    reject("action_table_quadruped_steps", _packet(2, 0x2B, table_payload, version=3), quadruped)
 
     cobs = []
     for data in [

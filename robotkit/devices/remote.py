@@ -34,6 +34,7 @@ from robotkit.protocol import (
     Ack,
     AckStatus,
     ActionDiscrete,
+    ActionTable,
     Body,
     CalibrationData,
     Codec,
@@ -188,6 +189,8 @@ class RemoteDevice:
             self.ping()
             if self.options.stream_period_s is not None or self.options.filter_alpha is not None:
                 self.configure(self.options.filter_alpha, self.options.stream_period_s)
+            if discrete:
+                self.send_action_table()
         except BaseException:
             self.transport.close()
             raise
@@ -270,6 +273,25 @@ class RemoteDevice:
             raise DeviceError(
                 f"device refused filter alpha {filter_alpha} / stream period {stream_period_s} s "
                 f"({ack.status.name})"
+            )
+
+    def send_action_table(self) -> None:
+        """Send the spec's discrete action table (ACTION_TABLE), so the board executes the
+        command steps the policy was trained with. A board older than protocol version 3
+        does not answer (it drops the packet), and would execute its own steps."""
+        deltas = tuple(action.command_delta for action in self.spec.discrete_actions)
+        try:
+            ack, _ = self.command(ActionTable(deltas))
+        except DeviceTimeout as timeout:
+            raise DeviceError(
+                f"{self.transport.description}: no answer to ACTION_TABLE, though the board "
+                "answered PING: its firmware most likely predates protocol version 3 and "
+                f"would move the servo by its own steps, not {list(deltas)}. Flash this "
+                "kit's firmware (robotkit flash)."
+            ) from timeout
+        if ack.status is not AckStatus.OK:
+            raise DeviceError(
+                f"device refused the discrete action table {list(deltas)} ({ack.status.name})"
             )
 
     def set_streaming(self, enabled: bool) -> None:

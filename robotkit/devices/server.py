@@ -26,8 +26,8 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -43,6 +43,7 @@ from robotkit.protocol import (
     AckStatus,
     Action,
     ActionDiscrete,
+    ActionTable,
     Body,
     CalibrationData,
     Codec,
@@ -351,6 +352,8 @@ class DeviceServer:
             self._ack(packet)
         elif isinstance(body, Configure):
             self._configure(packet, body)
+        elif isinstance(body, ActionTable):
+            self._action_table(packet, body)
         elif isinstance(body, CalibrationData):
             try:
                 record = CalibrationRecord.from_bytes(body.record, self.spec.name)
@@ -418,7 +421,29 @@ class DeviceServer:
         mcu_filter = getattr(getattr(self.twin, "mcu", None), "filter", None)
         if alpha and mcu_filter is not None:
             mcu_filter.alpha = alpha
+            self._keep_mcu_setting(filter_alpha=alpha)
         self._ack(packet)
+
+    def _action_table(self, packet: Packet, body: ActionTable) -> None:
+        """ACTION_TABLE: the twin's MCU executes these command steps from now on."""
+        config = getattr(self.twin, "mcu_config", None)
+        if not hasattr(config, "command_deltas"):  # a robot without discrete actions
+            self._ack(packet, AckStatus.BAD_VALUE)
+            return
+        try:
+            self._keep_mcu_setting(command_deltas=body.command_deltas)
+        except ValueError:  # the MCU's configuration checks the steps
+            self._ack(packet, AckStatus.BAD_VALUE)
+            return
+        self._ack(packet)
+
+    def _keep_mcu_setting(self, **changes: Any) -> None:
+        """A board keeps CONFIGURE's and ACTION_TABLE's settings until it restarts. The twin
+        builds a fresh MCU from ``mcu_config`` at every episode, so they go there, and into
+        the MCU of the episode under way."""
+        config = replace(self.twin.mcu_config, **changes)  # type: ignore[attr-defined]
+        self.twin.mcu_config = config  # type: ignore[attr-defined]
+        self.twin.mcu.config = config  # type: ignore[attr-defined]
 
     # -- loops ---------------------------------------------------------------------------
     def _restart_clock(self) -> None:

@@ -8,7 +8,7 @@ bits raised in between are reported with the next observation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from robotkit.mcu.core import (
     CommandWatchdog,
@@ -49,6 +49,26 @@ class PendulumMcuConfig:
     """The servo halts while |ω| is at or above this."""
     watchdog_timeout_us: int = 500_000
     """No action for this long: the servo holds and the WATCHDOG flag is raised."""
+    command_deltas: tuple[float, ...] = field(default_factory=lambda: kit_command_deltas())
+    """The discrete action table: each action's command step (the host's ACTION_TABLE)."""
+
+    def __post_init__(self) -> None:
+        check_command_deltas(self.command_deltas)
+
+
+def kit_command_deltas() -> tuple[float, ...]:
+    """The command steps of ``PENDULUM.discrete_actions``: what a board boots with."""
+    return tuple(action.command_delta for action in PENDULUM.discrete_actions)
+
+
+def check_command_deltas(deltas: tuple[float, ...]) -> None:
+    """ValueError unless ``deltas`` holds one finite step in [-1, 1] per discrete action."""
+    expected = len(PENDULUM.discrete_actions)
+    if len(deltas) != expected:
+        raise ValueError(f"the discrete table has {expected} actions, got {len(deltas)} steps")
+    for delta in deltas:
+        if not (math.isfinite(delta) and -1.0 <= delta <= 1.0):
+            raise ValueError(f"a command step must be finite and in [-1, 1], got {delta}")
 
 
 @dataclass(frozen=True)
@@ -102,11 +122,10 @@ class PendulumMcu:
 
     def on_discrete_action(self, index: int, now_us: int) -> float:
         """Apply one of the discrete actions (index into the table); returns the set point."""
-        table = PENDULUM.discrete_actions
+        table = self.config.command_deltas
         if not 0 <= index < len(table):
             raise ValueError(f"discrete action must be 0..{len(table) - 1}, got {index}")
-        command = apply_discrete_action(self.raw_command, table[index].command_delta)
-        return self.on_action(command, now_us)
+        return self.on_action(apply_discrete_action(self.raw_command, table[index]), now_us)
 
     def _filtered_set_point(self) -> float:
         value = self.filter.update(self.raw_command)

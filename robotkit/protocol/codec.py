@@ -58,6 +58,14 @@ def dimensions(kind: RobotKind) -> tuple[int, int]:
     raise ValueError(f"unknown robot kind {kind}")
 
 
+def discrete_action_count(kind: RobotKind) -> int:
+    """Entries of a robot kind's discrete action table (0: it has none), from the table."""
+    for entry in table()["robot_kinds"]:
+        if entry["id"] == kind:
+            return int(entry["discrete_actions"])
+    raise ValueError(f"unknown robot kind {kind}")
+
+
 @dataclass(frozen=True)
 class Header:
     """The fixed header of every packet."""
@@ -204,6 +212,17 @@ class Mode:
 
 
 @dataclass(frozen=True)
+class ActionTable:
+    """The discrete action table a board executes: each action's command step, in order."""
+
+    message_id: ClassVar[MessageId] = MessageId.ACTION_TABLE
+    command_deltas: tuple[float, ...]
+
+    def pack(self) -> bytes:
+        return np.asarray(self.command_deltas, dtype="<f4").reshape(-1).tobytes()
+
+
+@dataclass(frozen=True)
 class Ack:
     message_id: ClassVar[MessageId] = MessageId.ACK
     acked_message_id: int
@@ -260,6 +279,7 @@ class Codec:
     def __init__(self, kind: RobotKind) -> None:
         self.kind = RobotKind(kind)
         self.observation_dim, self.action_dim = dimensions(self.kind)
+        self.discrete_actions = discrete_action_count(self.kind)
         self.rejected: Counter[str] = Counter(dict.fromkeys(REJECT_REASONS, 0))
         """Rejected packets by reason."""
         self.accepted = 0
@@ -386,6 +406,12 @@ class Codec:
         if message_id is m.MODE:
             self._fixed(payload, 1, "MODE")
             return Mode(ControlMode(payload[0]))
+        if message_id is m.ACTION_TABLE:
+            self._fixed(payload, 4 * self.discrete_actions, "ACTION_TABLE")
+            deltas = np.frombuffer(payload, dtype="<f4").astype(float)
+            if not np.all(np.isfinite(deltas)):
+                raise PayloadError("ACTION_TABLE.command_deltas must be finite")
+            return ActionTable(tuple(float(delta) for delta in deltas))
         if message_id is m.ACK:
             self._fixed(payload, Ack._LAYOUT.size, "ACK")
             acked, status, acked_seq, next_seq = Ack._LAYOUT.unpack(payload)

@@ -12,12 +12,13 @@ from functools import cache
 from importlib import resources
 from typing import Any
 
-PROTOCOL_VERSION = 2
-"""The newest header.version this side speaks (the policy messages came with 2)."""
+PROTOCOL_VERSION = 3
+"""The newest header.version this side speaks (the policy messages came with 2, the discrete
+action table with 3)."""
 
 MIN_PROTOCOL_VERSION = 1
 """The oldest header.version a receiver accepts: every version 1 message is still stamped 1
-(``SINCE_VERSION``), so a version 1 peer keeps working with a version 2 one."""
+(``SINCE_VERSION``), so a version 1 peer keeps working with a newer one."""
 
 HEADER_SIZE = 24
 """Bytes of the fixed header."""
@@ -61,6 +62,7 @@ class MessageId(enum.IntEnum):
     POLICY_CHUNK = 0x28  # since version 2
     POLICY_COMMIT = 0x29  # since version 2
     MODE = 0x2A  # since version 2
+    ACTION_TABLE = 0x2B  # since version 3
     # device -> host, events (topic "event", QoS 1)
     ACK = 0x30
     SAFETY_TRIP = 0x31
@@ -123,12 +125,16 @@ COMMANDS = frozenset(
         MessageId.POLICY_CHUNK,
         MessageId.POLICY_COMMIT,
         MessageId.MODE,
+        MessageId.ACTION_TABLE,
     }
 )
 POLICY_MESSAGES = frozenset(
     {MessageId.POLICY_BEGIN, MessageId.POLICY_CHUNK, MessageId.POLICY_COMMIT, MessageId.MODE}
 )
-SINCE_VERSION = {message: 2 if message in POLICY_MESSAGES else 1 for message in MessageId}
+SINCE_VERSION = {
+    message: 3 if message is MessageId.ACTION_TABLE else 2 if message in POLICY_MESSAGES else 1
+    for message in MessageId
+}
 """The version that introduced each message: the header.version it is stamped with."""
 EVENTS = frozenset({MessageId.ACK, MessageId.SAFETY_TRIP, MessageId.ERROR, MessageId.CALIBRATION})
 FROM_DEVICE = frozenset({MessageId.OBSERVATION}) | EVENTS

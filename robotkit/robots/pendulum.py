@@ -104,12 +104,16 @@ PENDULUM = PendulumSpec(
         ObservationField("servo_command", "1", -1.0, 1.0, "the filtered servo command applied"),
     ),
     action_names=("servo_position",),
+    # Steps of ±0.5 / ±0.1: the discrete planner swings up 2.5 times cheaper with them than
+    # with the first table's ±0.2 / ±0.05 (−392.8 against −975.1, 5 episodes from seed 100;
+    # ±0.8 / ±0.2 are too coarse to balance, −1,306.7): bench/README_train.md, issue #26.
+    # The host sends this table to the board (ACTION_TABLE) before any discrete action.
     discrete_actions=(
-        DiscreteAction("left fast", -0.2),
-        DiscreteAction("left slow", -0.05),
+        DiscreteAction("left fast", -0.5),
+        DiscreteAction("left slow", -0.1),
         DiscreteAction("stop", 0.0),
-        DiscreteAction("right slow", 0.05),
-        DiscreteAction("right fast", 0.2),
+        DiscreteAction("right slow", 0.1),
+        DiscreteAction("right fast", 0.5),
     ),
     control_period_s=0.06,
     max_episode_steps=500,

@@ -274,6 +274,51 @@ RK_TEST(commands) {
   RK_CHECK(host.undecodable == 0);
 }
 
+std::vector<uint8_t> table_payload(const std::vector<float>& steps) {
+  std::vector<uint8_t> payload(4 * steps.size());
+  for (size_t k = 0; k < steps.size(); ++k) robotkit::put_f32(payload.data() + 4 * k, steps[k]);
+  return payload;
+}
+
+p::AckStatus last_ack_status(const Host& host) {
+  return robotkit::read_ack(*host.last_event(p::MessageId::kAck)).status;
+}
+
+RK_TEST(the_host_sets_the_discrete_action_table) {
+  FakePendulum hw;
+  Host host(p::RobotKind::kPendulum);
+  robotkit::PendulumPort port(hw);
+  robotkit::Session session(port, host);
+  RK_CHECK(port.mcu().discrete_actions() == robotkit::kPendulumDiscreteActions);  // at boot
+  deliver(session, host.make(p::MessageId::kActionTable, table_payload({-0.3f, -0.02f, 0, 0.02f, 0.3f})), 0);
+  RK_CHECK(last_ack_status(host) == p::AckStatus::kOk);
+  RK_CHECK_NEAR(port.mcu().discrete_actions()[4], 0.3, 1e-7);
+  deliver(session, host.make(p::MessageId::kStream, {1}), 0);
+  deliver(session, host.start(0), 0);
+  run(session, 0, 30000);
+  deliver(session, host.make(p::MessageId::kActionDiscrete, {4}), 30000);
+  const double held = 2048.0 / 4095 * 2 - 1;  // where the servo stopped for the episode
+  RK_CHECK_NEAR(port.mcu().set_point(), held + 0.15, 1e-7);  // the new step, filtered (0.5)
+  // out of [-1, 1]: refused, and the table the host sent before still holds
+  deliver(session, host.make(p::MessageId::kActionTable, table_payload({-1.5f, -0.1f, 0, 0.1f, 1.5f})), 30000);
+  RK_CHECK(last_ack_status(host) == p::AckStatus::kBadValue);
+  RK_CHECK_NEAR(port.mcu().discrete_actions()[0], -0.3, 1e-7);
+  // four steps for five actions: the codec refuses the payload and says so
+  const size_t acks = host.events.size();
+  deliver(session, host.make(p::MessageId::kActionTable, table_payload({-0.5f, -0.1f, 0.1f, 0.5f})), 30000);
+  RK_CHECK(host.events.size() == acks + 1);
+  RK_CHECK(host.last_event(p::MessageId::kError)->payload[0] ==
+           static_cast<uint8_t>(p::ErrorCode::kBadPacket));
+  RK_CHECK_NEAR(port.mcu().discrete_actions()[4], 0.3, 1e-7);
+
+  FakeQuadruped legs;
+  Host quadruped_host(p::RobotKind::kQuadruped);
+  robotkit::QuadrupedPort quadruped(legs);
+  robotkit::Session quadruped_session(quadruped, quadruped_host);
+  deliver(quadruped_session, quadruped_host.make(p::MessageId::kActionTable, {}), 0);
+  RK_CHECK(last_ack_status(quadruped_host) == p::AckStatus::kBadValue);  // it has no table
+}
+
 RK_TEST(quadruped_board) {
   FakeQuadruped hw;
   Host host(p::RobotKind::kQuadruped);

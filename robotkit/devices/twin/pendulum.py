@@ -203,13 +203,8 @@ class PendulumTwin(TwinBase):
         super().__init__("pendulum", realism)
         self.discrete = discrete
         base = mcu_config or PendulumMcuConfig()
-        self.mcu_config = PendulumMcuConfig(
-            filter_alpha=base.filter_alpha,
-            encoder_counts=self.realism.encoder_counts,
-            arm_counts=self.realism.arm_counts,
-            arm_soft_limit=base.arm_soft_limit,
-            spin_limit_rev_s=base.spin_limit_rev_s,
-            watchdog_timeout_us=base.watchdog_timeout_us,
+        self.mcu_config = replace(
+            base, encoder_counts=self.realism.encoder_counts, arm_counts=self.realism.arm_counts
         )
         self.mcu = PendulumMcu(self.mcu_config)
         self._arm_q = self.plant.joint_qpos_address("arm")

@@ -75,6 +75,13 @@ bool Codec::payload_fits(p::MessageId id, const uint8_t* payload, size_t size) c
     case M::kMode:
       return size == p::kModePayload &&
              payload[0] <= static_cast<uint8_t>(p::ControlMode::kOnboard);
+    case M::kActionTable: {
+      if (size != 4 * dims_.discrete_actions) return false;
+      for (size_t k = 0; k < dims_.discrete_actions; ++k) {
+        if (!is_finite(static_cast<double>(get_f32(payload + 4 * k)))) return false;
+      }
+      return true;
+    }
     case M::kAck: return size == p::kAckPayload && p::is_ack_status(payload[1]);
     case M::kSafetyTrip: return size == p::kSafetyTripPayload;
     case M::kError:

@@ -8,7 +8,7 @@
 namespace robotkit {
 namespace protocol {
 
-constexpr uint8_t kProtocolVersion = 2;  // the newest this side speaks
+constexpr uint8_t kProtocolVersion = 3;  // the newest this side speaks
 constexpr uint8_t kMinProtocolVersion = 1;  // the oldest accepted
 constexpr size_t kHeaderSize = 24;
 constexpr size_t kMaxPayload = 128;
@@ -78,6 +78,7 @@ enum class MessageId : uint8_t {
   kPolicyChunk = 0x28,  // host to device, topic cmd
   kPolicyCommit = 0x29,  // host to device, topic cmd
   kMode = 0x2A,  // host to device, topic cmd
+  kActionTable = 0x2B,  // host to device, topic cmd
   kAck = 0x30,  // device to host, topic event
   kSafetyTrip = 0x31,  // device to host, topic event
   kError = 0x32,  // device to host, topic event
@@ -101,6 +102,7 @@ constexpr bool is_known_message(uint8_t id) {
     case 0x28:
     case 0x29:
     case 0x2A:
+    case 0x2B:
     case 0x30:
     case 0x31:
     case 0x32:
@@ -119,6 +121,7 @@ constexpr uint8_t message_version(uint8_t id) {
     case 0x28: return 2;
     case 0x29: return 2;
     case 0x2A: return 2;
+    case 0x2B: return 3;
     default: return 1;
   }
 }

@@ -26,11 +26,20 @@ double PendulumMcu::on_action(double value, int64_t now_us) {
 }
 
 double PendulumMcu::on_discrete_action(int32_t index, int64_t now_us) {
-  if (index < 0 || static_cast<size_t>(index) >= kPendulumDiscreteActions.size()) {
+  if (index < 0 || static_cast<size_t>(index) >= discrete_actions_.size()) {
     ++rejected_;
     return filter_.value();
   }
-  return on_action(apply_discrete_action(raw_command_, kPendulumDiscreteActions[index]), now_us);
+  return on_action(apply_discrete_action(raw_command_, discrete_actions_[index]), now_us);
+}
+
+bool PendulumMcu::set_discrete_actions(const double* deltas, size_t count) {
+  if (deltas == nullptr || count != discrete_actions_.size()) return false;
+  for (size_t k = 0; k < count; ++k) {
+    if (!is_finite(deltas[k]) || deltas[k] < -1.0 || deltas[k] > 1.0) return false;
+  }
+  for (size_t k = 0; k < count; ++k) discrete_actions_[k] = deltas[k];
+  return true;
 }
 
 double PendulumMcu::filtered_set_point() {

@@ -17,10 +17,13 @@ namespace robotkit {
 
 constexpr double kArmRangeRad = kPi / 2;  // half the servo's travel (HS-488HB class: +-90 deg)
 
-// The discrete action table (left fast, left slow, stop, right slow, right fast): the change
-// of the unfiltered servo command per action. Checked against robotkit/robots/pendulum.py by
-// the shared vectors.
-constexpr std::array<double, 5> kPendulumDiscreteActions = {-0.2, -0.05, 0.0, 0.05, 0.2};
+// The discrete action table the board boots with (left fast, left slow, stop, right slow,
+// right fast): the change of the unfiltered servo command per action. The host sends its
+// own with ACTION_TABLE (protocol version 3) before it sends discrete actions. Checked
+// against robotkit/robots/pendulum.py by the shared vectors.
+constexpr size_t kPendulumDiscreteCount = 5;
+using PendulumDiscreteTable = std::array<double, kPendulumDiscreteCount>;
+constexpr PendulumDiscreteTable kPendulumDiscreteActions = {-0.5, -0.1, 0.0, 0.1, 0.5};
 
 constexpr SafetyFlag kPendulumHalting =
     SafetyFlag::kSpin | SafetyFlag::kWatchdog | SafetyFlag::kServoStop;
@@ -62,6 +65,10 @@ class PendulumMcu {
   double on_action(double value, int64_t now_us);
   // Apply one of the discrete actions; an index out of the table is rejected likewise.
   double on_discrete_action(int32_t index, int64_t now_us);
+  // Replace the discrete table (ACTION_TABLE): kPendulumDiscreteCount steps, each finite and
+  // in [-1, 1]; false, and nothing changed, otherwise.
+  bool set_discrete_actions(const double* deltas, size_t count);
+  const PendulumDiscreteTable& discrete_actions() const { return discrete_actions_; }
 
   // The pause between episodes: hold where the arm is; release lets actions apply again.
   double stop_servo(int32_t arm);
@@ -89,6 +96,7 @@ class PendulumMcu {
   ExponentialFilter filter_;
   CommandWatchdog watchdog_;
   double raw_command_ = 0.0;
+  PendulumDiscreteTable discrete_actions_ = kPendulumDiscreteActions;
   SafetyFlag active_ = SafetyFlag::kNone;   // halting conditions in force
   SafetyFlag pending_ = SafetyFlag::kNone;  // bits to report with the next observation
   bool have_previous_ = false;

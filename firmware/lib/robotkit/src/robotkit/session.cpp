@@ -425,6 +425,16 @@ void Session::on_command(const Packet& packet, int64_t now_us) {
       ack(packet, p::AckStatus::kOk, now_us);
       return;
     }
+    case M::kActionTable: {
+      // the codec checked the size (one f32 per discrete action) and that each is finite
+      float steps[p::kMaxPayload / 4];
+      const size_t count = read_f32_values(packet, steps, p::kMaxPayload / 4);
+      double deltas[p::kMaxPayload / 4];
+      for (size_t k = 0; k < count; ++k) deltas[k] = static_cast<double>(steps[k]);
+      const bool taken = count > 0 && robot_.set_discrete_actions(deltas, count);
+      ack(packet, taken ? p::AckStatus::kOk : p::AckStatus::kBadValue, now_us);
+      return;
+    }
     case M::kReadCalibration: {
       uint8_t record[p::calibration::kMaxRecordSize];
       const size_t n = encode_calibration(calibration_, record, sizeof record);

@@ -94,6 +94,9 @@ class RobotPort {
   // False: refused (non-finite value, index out of the table); nothing changed.
   virtual bool apply_action(const float* values, size_t count, int64_t now_us) = 0;
   virtual bool apply_discrete(uint8_t index, int64_t now_us) = 0;
+  // ACTION_TABLE: the discrete table's command steps; false (nothing changed) for a robot
+  // without one or steps it does not take.
+  virtual bool set_discrete_actions(const double* deltas, size_t count) = 0;
   virtual void stop_servos() = 0;
   virtual void release_servos(int64_t now_us) = 0;
   virtual void set_filter_alpha(double alpha) = 0;
@@ -123,6 +126,9 @@ class PendulumPort final : public RobotPort {
   protocol::RobotKind kind() const override { return protocol::RobotKind::kPendulum; }
   bool apply_action(const float* values, size_t count, int64_t now_us) override;
   bool apply_discrete(uint8_t index, int64_t now_us) override;
+  bool set_discrete_actions(const double* deltas, size_t count) override {
+    return mcu_.set_discrete_actions(deltas, count);
+  }
   void stop_servos() override;
   void release_servos(int64_t now_us) override;
   void set_filter_alpha(double alpha) override { mcu_.set_filter_alpha(alpha); }
@@ -155,6 +161,7 @@ class QuadrupedPort final : public RobotPort {
   protocol::RobotKind kind() const override { return protocol::RobotKind::kQuadruped; }
   bool apply_action(const float* values, size_t count, int64_t now_us) override;
   bool apply_discrete(uint8_t, int64_t) override { return false; }  // no discrete table
+  bool set_discrete_actions(const double*, size_t) override { return false; }
   void stop_servos() override;
   void release_servos(int64_t now_us) override { mcu_.release_servos(now_us); }
   void set_filter_alpha(double alpha) override { mcu_.set_filter_alpha(alpha); }
