@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-import robotkit.control.mpc as mpc
 from robotkit.control.mpc import MpcDesign
 from robotkit.robots.pendulum import PENDULUM
 from robotkit.rollout import PlanningTime, RolloutPolicy, run_rollout
@@ -48,7 +47,6 @@ def use_discrete_steps(fast: float, slow: float) -> None:
         )
     )
     object.__setattr__(PENDULUM, "discrete_actions", actions)  # a frozen spec: this process only
-    mpc._DELTAS = np.array([action.command_delta for action in actions])
 
 
 def one_seed(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -19,7 +20,7 @@ from robotkit.control.mpc import (
     TwinModel,
     clairvoyant_start,
 )
-from robotkit.mcu.pendulum import PendulumMcu
+from robotkit.mcu.pendulum import PendulumMcu, PendulumMcuConfig
 from robotkit.rollout import RolloutPolicy, run_rollout
 
 
@@ -93,6 +94,18 @@ def test_discrete_plans_move_the_command_as_the_mcu_does() -> None:
     # five "right fast" from 0.8 go past the soft limit: the plan is charged the trips
     over = PlanStart(np.zeros(2), np.zeros(2), set_point=0.8, raw_command=0.8)
     assert planner.commands(np.full((1, 5), 4.0), over)[1][0] > 0
+
+
+def test_discrete_plans_take_the_table_the_twins_mcu_executes() -> None:
+    steps = (-0.3, -0.02, 0.0, 0.02, 0.3)  # not the kit's: a table the host sent
+    twin = twin_of()
+    twin.mcu_config = dataclasses.replace(twin.mcu_config, command_deltas=steps)  # type: ignore[attr-defined]
+    planner = MpcPlanner(MpcDesign(horizon_periods=4), TwinModel.from_twin(twin), True)
+    start = PlanStart(np.zeros(2), np.zeros(2), set_point=0.0, raw_command=0.0)
+    set_points, _ = planner.commands(np.array([[4.0, 4.0, 1.0, 2.0]]), start)
+    mcu = PendulumMcu(PendulumMcuConfig(command_deltas=steps))
+    expected = [mcu.on_discrete_action(index, period) for period, index in enumerate([4, 4, 1, 2])]
+    np.testing.assert_allclose(set_points[0], expected, atol=1e-12)
 
 
 def twin_of(device: str = "twin") -> object:

@@ -32,9 +32,9 @@ GOLDEN = {
     ("robotkit/Pendulum-v0", "twin://ideal"): "3afe1ea6ab8f3190",
     ("robotkit/Pendulum-v0", "twin://hardware"): "0ea920c8a74db0dc",
     ("robotkit/Pendulum-v0", "twin?calibration_seed=3"): "fa77be99b0f6c0b1",
-    ("robotkit/PendulumDiscrete-v0", "twin"): "783ef459279acb55",
-    ("robotkit/PendulumDiscrete-v0", "twin://ideal"): "e1a97b18654ed334",
-    ("robotkit/PendulumDiscrete-v0", "twin://hardware"): "ba316feb17b18909",
+    ("robotkit/PendulumDiscrete-v0", "twin"): "a60c62413f9ac3f8",
+    ("robotkit/PendulumDiscrete-v0", "twin://ideal"): "8fcec73cb7e80026",
+    ("robotkit/PendulumDiscrete-v0", "twin://hardware"): "2ad6604bfa6747c8",
     ("robotkit/Quadruped-v0", "twin"): "dabbaee5102129a0",
     ("robotkit/Quadruped-v0", "twin://ideal"): "9d6a55c8d29b2c40",
     ("robotkit/Quadruped-v0", "twin://hardware"): "198dad6439da182d",
@@ -44,7 +44,9 @@ GOLDEN = {
 """SHA-256 (first 16 hex digits) of the observations of 300 seeded steps, with an unseeded
 reset half-way, recorded at c198c63, before the twin had randomisation (MuJoCo 4.1.0).
 MuJoCo 4.2.0 gives the same digests, from that commit's tree and from main's (checked
-22 December)."""
+22 December). The discrete env's were re-recorded at protocol version 3, whose action table
+moves the command by ±0.5 / ±0.1 (±0.2 / ±0.05 before): with the old steps back they are
+the digests of c198c63 again (checked 24 December)."""
 GOLDEN_FILES = {
     "pendulum.toml": 'robot = "pendulum"\nbase = "hardware"\n\n[realism]\n'
     "servo_torque = [0.9]\npendulum_damping = 1.2\naction_latency_s = 0.012\n",

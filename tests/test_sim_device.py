@@ -218,12 +218,14 @@ def test_quadruped_served_over_mqtt(mosquitto: Mosquitto, lockstep: bool) -> Non
         pytest.skip(f"quadruped twin not available: {error}")
     query = "period=0&timeout=5" if lockstep else "period=0.05&timeout=2&servo_stop_ms=0"
     with ServerThread(server):
-        device = make_device(spec, mosquitto.url("quad-01", query=query))
+        device = make_device(spec, mosquitto.url("quad-01", query=query + "&alpha=0.75"))
         try:
             first = device.reset(seed=0)
             assert first.observation.shape == (13,)
             reading = device.step(np.zeros(8, np.float32))
             assert reading.observation.shape == (13,) and reading.ack_seq == 1
+            device.reset(seed=1)  # a board keeps CONFIGURE's alpha for every servo
+            assert [f.alpha for f in server.twin.mcu.filters] == [0.75] * 8  # type: ignore[attr-defined]
         finally:
             device.close()
 

@@ -62,8 +62,8 @@ from robotkit.control.swingup import (
 from robotkit.robots.pendulum import ARM_RANGE_RAD, ARM_SOFT_LIMIT, PENDULUM, SPIN_LIMIT_REV_S
 
 _TWO_PI = 2.0 * math.pi
-_DELTAS = np.array([action.command_delta for action in PENDULUM.discrete_actions])
-"""The discrete actions' command steps (−0.2, −0.05, 0, 0.05, 0.2)."""
+_ACTIONS = len(PENDULUM.discrete_actions)
+"""How many discrete actions there are (5); their steps are the twin's (``TwinModel``)."""
 
 
 @dataclass(frozen=True)
@@ -144,6 +144,8 @@ class TwinModel:
     servo_deadband_rad: float = 0.0
     """The servo ignores a new set point this close to the one it holds
     (``TwinRealism.servo_deadband_rad``: ``twin://hardware``'s 0.5°, a 5 µs pulse)."""
+    command_deltas: tuple[float, ...] = tuple(a.command_delta for a in PENDULUM.discrete_actions)
+    """The discrete actions' command steps, as the twin's MCU executes them."""
 
     @classmethod
     def from_twin(cls, twin: Any) -> TwinModel:
@@ -153,6 +155,7 @@ class TwinModel:
             twin.mcu_config.filter_alpha,
             twin.realism.action_latency_s,
             twin.realism.servo_deadband_rad,
+            tuple(twin.mcu_config.command_deltas),
         )
 
 
@@ -212,6 +215,7 @@ class MpcPlanner:
         self.discrete = discrete
         self.alpha = twin.filter_alpha
         self.deadband = twin.servo_deadband_rad
+        self.deltas = np.array(twin.command_deltas)
         self.use_model(twin.model)
         self.substeps = max(1, round(PENDULUM.control_period_s / design.planner_timestep_s))
         self.mean_late = min(self.substeps, round(twin.latency_s / design.planner_timestep_s))
@@ -271,7 +275,7 @@ class MpcPlanner:
         limit = self.design.action_limit
         for period in range(horizon):
             if self.discrete:
-                raw = np.clip(raw + _DELTAS[plans[:, period].astype(int)], -1.0, 1.0)
+                raw = np.clip(raw + self.deltas[plans[:, period].astype(int)], -1.0, 1.0)
             else:
                 raw = plans[:, period]
             filtered = filtered + self.alpha * (raw - filtered)
@@ -428,7 +432,7 @@ class MpcPlanner:
         if self.nominal is not None:
             return self.nominal
         if self.discrete:
-            return np.full(horizon, len(_DELTAS) // 2)  # "stop"
+            return np.full(horizon, _ACTIONS // 2)  # "stop"
         return np.full(horizon, start.set_point)
 
     def _sample_continuous(self, mean: np.ndarray, std: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -442,7 +446,7 @@ class MpcPlanner:
         cumulative = probabilities.cumsum(axis=1)
         draws = self._rng.random((count, len(probabilities), 1))
         plans = (draws > cumulative[None, :, :]).sum(axis=2)
-        return np.minimum(plans, len(_DELTAS) - 1).astype(float)
+        return np.minimum(plans, _ACTIONS - 1).astype(float)
 
     def plan(self, start: PlanStart) -> Plan:
         """The best plan from ``start``; it becomes the next period's nominal plan, shifted."""
@@ -544,14 +548,14 @@ def _knot_weights(horizon: int, every: int) -> np.ndarray:
 
 def _categorical_about(plan: np.ndarray, spread: float) -> np.ndarray:
     """Per period, ``1 − spread`` on ``plan``'s action and the rest spread evenly."""
-    count = len(_DELTAS)
+    count = _ACTIONS
     probabilities = np.full((len(plan), count), spread / count)
     probabilities[np.arange(len(plan)), plan.astype(int)] += 1.0 - spread
     return probabilities
 
 
 def _frequencies(plans: np.ndarray) -> np.ndarray:
-    counts = np.stack([(plans == action).mean(axis=0) for action in range(len(_DELTAS))], axis=1)
+    counts = np.stack([(plans == action).mean(axis=0) for action in range(_ACTIONS)], axis=1)
     return counts
 
 
@@ -632,7 +636,7 @@ class MpcController:
         if not self.discrete:
             self.balancer.applied(desired)
             return np.array([desired], dtype=np.float32)
-        reachable = np.clip(self._raw_command + _DELTAS, -1.0, 1.0)
+        reachable = np.clip(self._raw_command + self.planner.deltas, -1.0, 1.0)
         index = int(np.argmin(np.abs(reachable - desired)))
         self.balancer.applied(float(reachable[index]))
         return index
@@ -682,7 +686,7 @@ def clairvoyant_start(twin: Any, periods: int, planner: MpcPlanner) -> PlanStart
         return drawn[-1]
 
     future.action_latency = recorded
-    hold = np.zeros(1) if not twin.discrete else len(_DELTAS) // 2
+    hold = np.zeros(1) if not twin.discrete else _ACTIONS // 2
     for _ in range(periods):
         future.step(hold)
     timestep = planner.design.planner_timestep_s

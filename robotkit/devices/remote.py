@@ -283,11 +283,13 @@ class RemoteDevice:
         try:
             ack, _ = self.command(ActionTable(deltas))
         except DeviceTimeout as timeout:
+            if self.transport.link_error() is not None:
+                raise  # the link went, not the table
             raise DeviceError(
-                f"{self.transport.description}: no answer to ACTION_TABLE, though the board "
-                "answered PING: its firmware most likely predates protocol version 3 and "
-                f"would move the servo by its own steps, not {list(deltas)}. Flash this "
-                "kit's firmware (robotkit flash)."
+                f"{self.transport.description}: no answer to ACTION_TABLE, though the device "
+                "answered PING: it most likely predates protocol version 3 and would move the "
+                f"servo by its own steps, not {list(deltas)}. Flash this kit's firmware "
+                "(robotkit flash), or serve the twin with this robotkit's sim-device."
             ) from timeout
         if ack.status is not AckStatus.OK:
             raise DeviceError(

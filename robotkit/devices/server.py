@@ -418,9 +418,9 @@ class DeviceServer:
             return
         if period:
             self.stream_period_s = period * 1e-6
-        mcu_filter = getattr(getattr(self.twin, "mcu", None), "filter", None)
-        if alpha and mcu_filter is not None:
-            mcu_filter.alpha = alpha
+        set_filter_alpha = getattr(getattr(self.twin, "mcu", None), "set_filter_alpha", None)
+        if alpha and set_filter_alpha is not None:
+            set_filter_alpha(alpha)
             self._keep_mcu_setting(filter_alpha=alpha)
         self._ack(packet)
 

@@ -54,6 +54,8 @@ class PendulumMcuConfig:
 
     def __post_init__(self) -> None:
         check_command_deltas(self.command_deltas)
+        steps = tuple(float(delta) for delta in self.command_deltas)  # a list from JSON too
+        object.__setattr__(self, "command_deltas", steps)
 
 
 def kit_command_deltas() -> tuple[float, ...]:
@@ -107,6 +109,10 @@ class PendulumMcu:
         self.active = 0
         self.pending = 0
         self._previous: tuple[int, int, int] | None = None  # (time µs, encoder, arm counts)
+
+    def set_filter_alpha(self, alpha: float) -> None:
+        """CONFIGURE: the action filter takes this coefficient from now on."""
+        self.filter.alpha = alpha
 
     # -- actions -------------------------------------------------------------------------
     def on_action(self, value: float, now_us: int) -> float:

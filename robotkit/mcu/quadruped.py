@@ -168,6 +168,11 @@ class QuadrupedMcu:
         self.pending = SafetyFlag.NONE  # bits to report with the next observation
         self._derived = _Derivation()
 
+    def set_filter_alpha(self, alpha: float) -> None:
+        """CONFIGURE: every servo's filter takes this coefficient from now on."""
+        for servo_filter in self.filters:
+            servo_filter.alpha = alpha
+
     # -- mapping ---------------------------------------------------------------------------
     def to_joint(self, index: int, value: float) -> float:
         """Normalised servo value in [-1, 1] to a joint angle in rad (no clamp)."""
