@@ -30,6 +30,13 @@ ALGO_STATES: dict[str, tuple[str, ...]] = {
 }
 
 
+def discrete_steps(robot: str) -> list[float]:
+    """The robot's discrete action table, as a trained policy records it."""
+    from robotkit.robots import get_robot
+
+    return list(get_robot(robot).discrete_steps)
+
+
 class StandInPolicy(nn.Module):
     """A deterministic one-step policy with the trainer's interface (see module docstring)."""
 
@@ -132,6 +139,7 @@ class StandInPolicy(nn.Module):
             "encoder_hash": "sha256:stand-in" if self.encoder is not None else "",
             "robotkit_version": "0.1.0",
             "run_dir": "stand-in-run",
+            **({"discrete_steps": json.dumps(discrete_steps(self.robot))} if self.discrete else {}),
         }
 
 

@@ -172,8 +172,9 @@ def test_config_defaults_follow_the_algorithm() -> None:
     r = TrainConfig(algo="r-td3", robot="quadruped").resolved()  # the paper's clip there
     assert (r.grad_clip, r.batch_size, r.learning_rate, r.warmup_steps) == (0.1, 256, 3e-4, 25_000)
     assert TrainConfig(algo="td3").resolved().grad_clip == 0.0
-    d = TrainConfig(algo="dqn").resolved()
-    assert (d.batch_size, d.learning_rate, d.update_every) == (128, 2.5e-4, 10)
+    d = TrainConfig(algo="dqn", robot="gym:CartPole-v1").resolved()
+    assert (d.batch_size, d.learning_rate, d.update_every) == (128, 2.5e-4, 10)  # CleanRL's
+    assert TrainConfig(algo="dqn", robot="pendulum").resolved().update_every == 1  # measured
     assert TrainConfig(algo="r-td3", grad_clip=0.0).resolved().grad_clip == 0.0
     with pytest.raises(ValueError, match="unknown algorithm"):
         TrainConfig(algo="ppo").resolved()

@@ -263,6 +263,38 @@ def test_export_run_matches_the_checkpoint(tmp_path: Path) -> None:
     assert result.parity.max_abs <= 1e-5
 
 
+@pytest.mark.parametrize("recorded", ["unrecorded", [-0.2, -0.05, 0.0, 0.05, 0.2]])
+def test_a_run_of_another_action_table_is_refused(tmp_path: Path, recorded: object) -> None:
+    """A dqn run trained before the pendulum's table changed (or before runs recorded it):
+    its Q-values index other commands. Export, eval and resume refuse it in one line and
+    write nothing."""
+    run_dir = make_run_dir(tmp_path / "run", "dqn", seed=2)
+    config_path = run_dir / "config.json"
+    stored = json.loads(config_path.read_text())
+    assert stored["discrete_steps"] == [-0.5, -0.1, 0.0, 0.1, 0.5]  # recorded at training
+    if recorded == "unrecorded":
+        del stored["discrete_steps"]
+    else:
+        stored["discrete_steps"] = recorded
+    config_path.write_text(json.dumps(stored))
+    before = sorted(path.name for path in run_dir.rglob("*"))
+    runner = CliRunner()
+    output = tmp_path / "dqn.onnx"
+    for command in (
+        ["export", str(run_dir), "-o", str(output)],
+        ["eval", str(run_dir), "--episodes", "1"],
+        ["train", "pendulum", "--algo", "dqn", "--run-dir", str(run_dir), "--resume"],
+    ):
+        result = runner.invoke(main, command)
+        assert result.exit_code != 0, command
+        assert "train it again" in result.output, result.output
+        assert "Traceback" not in result.output
+        expected = "does not record" if recorded == "unrecorded" else "-0.2 -0.05 0 0.05 0.2"
+        assert expected in result.output
+    assert not output.exists()
+    assert sorted(path.name for path in run_dir.rglob("*")) == before
+
+
 def test_export_cli_errors_are_one_line(tmp_path: Path) -> None:
     runner = CliRunner()
     missing = runner.invoke(main, ["export", str(tmp_path / "nope"), "-o", "x.onnx"])

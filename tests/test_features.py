@@ -129,12 +129,15 @@ def test_defaults_per_robot_and_what_an_older_run_recorded() -> None:
         "fan-in",
         0.1,
     )
-    r_dqn = TrainConfig(robot="pendulum", algo="r-dqn").resolved()  # not measured: general
+    r_dqn = TrainConfig(robot="pendulum", algo="r-dqn").resolved()  # measured in issue #26
     assert (r_dqn.observation_norm, r_dqn.feature_init, r_dqn.grad_clip) == (
-        "bounds",
-        "fan-in",
-        0.1,
+        "typical",
+        "per-group",
+        0.0,
     )
+    assert (r_dqn.update_every, r_dqn.seed_replay) == (1, "none")  # planner seeds TD3 only
+    sac = TrainConfig(robot="pendulum", algo="sac").resolved()  # not measured: general
+    assert (sac.observation_norm, sac.feature_init, sac.seed_replay) == ("bounds", "fan-in", "none")
     explicit = TrainConfig(robot="pendulum", algo="r-td3", grad_clip=0.1).resolved()
     assert explicit.grad_clip == 0.1
     stored = json.loads(pendulum.to_json())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -51,6 +52,30 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         algo: export_policy(make_policy(algo), directory / f"{algo}.onnx").path
         for algo in ("r-td3", "r-dqn")
     }
+
+
+@pytest.mark.parametrize("recorded", [None, [-0.2, -0.05, 0.0, 0.05, 0.2]])
+def test_a_discrete_policy_of_another_action_table_is_refused(
+    tmp_path: Path, recorded: list[float] | None
+) -> None:
+    """An r-dqn file that records no action table, or the pendulum's first one: its actions
+    would mean other commands on this kit's pendulum, so driving it is refused."""
+    policy = make_policy("r-dqn")
+    metadata = policy.metadata()
+    assert json.loads(metadata["discrete_steps"]) == [-0.5, -0.1, 0.0, 0.1, 0.5]
+    if recorded is None:
+        del metadata["discrete_steps"]
+    else:
+        metadata["discrete_steps"] = json.dumps(recorded)
+    policy.metadata = lambda: metadata  # type: ignore[method-assign]
+    path = export_policy(policy, tmp_path / "old.onnx").path
+    assert OnnxPolicy(path).info.discrete_steps == (None if recorded is None else tuple(recorded))
+    with pytest.raises(RobotMismatchError, match="train it again"):
+        OnnxPolicy(path, robot="pendulum")
+    result = CliRunner().invoke(main, ["run", str(path), "--episodes", "1"])
+    assert result.exit_code != 0
+    assert "train it again" in result.output
+    assert "Traceback" not in result.output
 
 
 def _without_torch(code: str) -> subprocess.CompletedProcess[str]:

@@ -51,7 +51,8 @@ class TorchPolicy(nn.Module):
       ones (dqn, r-dqn) the Q-values ``[B, n_actions]`` (the exporter adds the argmax).
       Only plain torch ops, so ``torch.onnx.export`` can trace it.
     - ``metadata() -> dict[str, str]``: robot, algo, observation layout, normalisation
-      (mean/std as JSON), encoder hash, robotkit version, run directory name.
+      (mean/std as JSON), encoder hash, robotkit version, run directory name, and for
+      discrete policies the action table (``discrete_steps``, JSON).
     """
 
     def __init__(
@@ -76,6 +77,9 @@ class TorchPolicy(nn.Module):
         self.discrete = info.discrete
         self.observation_dim = robot.observation_dim
         self.action_dim = len(robot.discrete_actions) if info.discrete else robot.action_dim
+        self.discrete_steps = robot.discrete_steps if info.discrete else ()
+        """The command change of each discrete action (the run's, checked against the
+        robot's table before a run's policy is built), empty when continuous."""
         self.state_names: tuple[str, ...] = tuple(encoder.state_names)
         self.observation_names = tuple(f.name for f in robot.observation_fields)
         self.encoder_hash = encoder_hash
@@ -118,6 +122,7 @@ class TorchPolicy(nn.Module):
             "robotkit_version": __version__,
             "torch_version": torch.version.__version__,
             "run_dir": self.run_name,
+            **({"discrete_steps": json.dumps(list(self.discrete_steps))} if self.discrete else {}),
         }
 
 

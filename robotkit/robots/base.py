@@ -74,6 +74,11 @@ class RobotSpec:
         return len(self.observation_fields)
 
     @property
+    def discrete_steps(self) -> tuple[float, ...]:
+        """Each discrete action's command change, in table order (empty: no discrete mode)."""
+        return tuple(action.command_delta for action in self.discrete_actions)
+
+    @property
     def action_dim(self) -> int:
         return len(self.action_names)
 

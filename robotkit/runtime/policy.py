@@ -32,6 +32,7 @@ import numpy as np
 import onnxruntime as ort
 
 from robotkit.errors import first_line
+from robotkit.targets import parse_task
 
 FORMAT_KEY = "robotkit_format"
 """Metadata key that marks a graph as a robotkit policy; its value is the format version."""
@@ -125,6 +126,10 @@ class PolicyInfo:
     """Name of each observation entry (empty if the file does not say)."""
     quantization: str
     """``none`` or ``int8``."""
+    discrete_steps: tuple[float, ...] | None
+    """Discrete policies: the command change of each action it was trained with; None when
+    the file does not say (exported before robotkit recorded it) or the policy is
+    continuous."""
     metadata: Mapping[str, str] = field(repr=False)
     """Every metadata property, as stored (normalisation, encoder hash, versions, run)."""
 
@@ -145,6 +150,7 @@ class PolicyInfo:
             raise PolicyFileError(f"{source}: robotkit metadata lacks {', '.join(missing)}")
         try:
             layout = tuple(json.loads(metadata.get("observation_layout", "[]")))
+            steps = metadata.get("discrete_steps")
             return cls(
                 robot=metadata["robot"],
                 algo=metadata["algo"],
@@ -154,6 +160,7 @@ class PolicyInfo:
                 state_names=tuple(json.loads(metadata["state_names"])),
                 observation_layout=layout,
                 quantization=metadata.get("quantization", "none"),
+                discrete_steps=None if steps is None else tuple(map(float, json.loads(steps))),
                 metadata=dict(metadata),
             )
         except (ValueError, TypeError) as error:
@@ -253,6 +260,28 @@ class OnnxPolicy:
                 f"of this robotkit reports ({', '.join(fields)}); re-export it from a run "
                 "made with this version"
             )
+        if self.info.discrete and not parse_task(robot).is_gym:  # gym: the env's own indices
+            self._check_discrete_steps(get_robot(robot).discrete_steps)
+
+    def _check_discrete_steps(self, table: tuple[float, ...]) -> None:
+        """:class:`RobotMismatchError` unless the policy's action indices mean the commands
+        of the robot's discrete table now (a Q-network trained on other steps would be
+        driven with these, silently)."""
+        steps = self.info.discrete_steps
+        if steps is not None and np.allclose(steps, table, rtol=0.0, atol=1e-6):
+            return
+        current = " ".join(f"{step:g}" for step in table)
+        if steps is None:
+            raise RobotMismatchError(
+                f"{self.path.name} is a discrete policy that does not record its action table "
+                f"(exported before robotkit recorded it; until protocol 3 the "
+                f"{self.info.robot} stepped by +-0.2 / +-0.05, now {current}); train it again"
+            )
+        raise RobotMismatchError(
+            f"{self.path.name} was trained on the discrete steps "
+            f"{' '.join(f'{step:g}' for step in steps)}, the {self.info.robot} of this "
+            f"robotkit steps by {current}: train it again"
+        )
 
     def _bind(self) -> None:
         inputs = {value.name: value for value in self.session.get_inputs()}

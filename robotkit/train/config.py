@@ -11,8 +11,10 @@ Defaults and where they come from (docs/training.md repeats this):
 - Per robot (:data:`ROBOT_DEFAULTS`), from this kit's ablation on the pendulum twin
   (docs/training.md, "Why R-TD3 started late"): observations scaled by their operating range
   (``typical``), first layers initialised per input group, and no gradient clip for R-/RA-,
-  for the TD3 family it was measured with. Other robots and families keep ``bounds``,
-  ``fan-in`` and the paper's 0.1 clip until measured.
+  for the TD3 family it was measured with, and for the DQN family with an update every
+  step (measured on the pendulum's ±0.5 / ±0.1 action table, issue #26). Other robots and
+  families keep ``bounds``, ``fan-in``, the paper's 0.1 clip and DQN's update every 10 steps
+  until measured.
 - SAC: Haarnoja et al. 2018 ("SAC: algorithms and applications"): lr 3e-4 for actor,
   critics and temperature, batch 256, τ 0.005, target entropy −dim(A).
 - DDPG: Fujimoto's ``OurDDPG.py`` (TD3 repo): lr 3e-4, batch 256, τ 0.005, one critic,
@@ -84,6 +86,11 @@ class RobotDefaults:
     """What a run on the robot's plain twin of at least :data:`PLANNER_MIN_STEPS` steps
     starts its replay with (``none``: empty; every other run starts empty too)."""
     seed_replay_source: str = ""
+    seed_replay_families: tuple[str, ...] = ("td3",)
+    """Update rules whose runs take ``seed_replay``; the others start empty."""
+    dqn_update_every: int = 10
+    """DQN family: env steps between gradient updates (CleanRL's 10)."""
+    dqn_source: str = "CleanRL's dqn.py"
 
 
 ROBOT_DEFAULTS = {
@@ -91,9 +98,14 @@ ROBOT_DEFAULTS = {
         observation_norm="typical",
         feature_init="per-group",
         gru_grad_clip=0.0,
-        families=("td3",),
+        families=("td3", "dqn"),
         source="ablation on the pendulum twin, seed 0 (docs/training.md): R-TD3 found the "
         "swing-up at 65k steps instead of after 100k",
+        dqn_update_every=1,
+        dqn_source="issue #26, bench/README_train.md: R-DQN with these settings and an update "
+        "every step, on the +-0.5/+-0.1 action table, 200k steps, 3 seeds: final -416.3 +- "
+        "139.8, 2/3 above -500 (best -410.1 / -362.4 / -227.7), against -2,113.8 +- 38.0, 0/3 "
+        "with CleanRL's update every 10 steps, bounds, fan-in and the paper's 0.1 clip",
         seed_replay=PLANNER,
         seed_replay_source="issue #26, bench/README_train.md: R-TD3 seeded with 40 planner "
         "episodes, 200k steps on the default twin, 3 seeds: final -225.4 +- 6.8, best -170.8, "
@@ -191,6 +203,11 @@ class TrainConfig:
     """Seeds the networks, exploration, replay sampling and the training env."""
     device: str = "twin"
     """Device URL passed to ``gymnasium.make(..., device=...)``."""
+    discrete_steps: tuple[float, ...] | None = None
+    """DQN family: the command change of each discrete action the run trains with, recorded
+    from the robot's table (``RobotSpec.discrete_steps``) so that a run made with another
+    table is refused rather than driven with this one (:func:`check_discrete_steps`); ``()``
+    in a run recorded before the field existed; ``None`` for continuous algorithms."""
 
     # -- the update rules --------------------------------------------------------------
     warmup_steps: int | None = None
@@ -229,7 +246,8 @@ class TrainConfig:
     """Max gradient norm of actor and critic, 0 for none; default R-/RA-: 0.1 (the
     paper) or the robot's (:data:`ROBOT_DEFAULTS`), others: 0 (as their authors)."""
     update_every: int | None = None
-    """Env steps between gradient updates (1; DQN 10)."""
+    """Env steps between gradient updates (1; DQN 10, on the pendulum 1:
+    :data:`ROBOT_DEFAULTS`)."""
     updates_per_step: int = 1
     """Gradient updates each time they are due (``--updates-per-step``: the update-to-data
     ratio of REDQ and DroQ, with ``update_every`` 1)."""
@@ -383,16 +401,21 @@ class TrainConfig:
         default("warmup_steps", default_warmup(info.family, self.steps, self.init_from is not None))
         default("batch_size", 128 if dqn else 256)
         default("learning_rate", 2.5e-4 if dqn else 3e-4)
-        default("update_every", 10 if dqn else 1)
         default("encoder_seed", self.seed)
+        if info.discrete:
+            default("discrete_steps", get_robot(self.robot).discrete_steps)
+        elif self.discrete_steps is not None:
+            raise ValueError(f"{self.algo} acts continuously: it takes no discrete_steps")
         robot = ROBOT_DEFAULTS.get(self.robot, RobotDefaults())
         if self.task.is_gym:
             robot = GYM_TASK_DEFAULTS
         if info.family not in robot.families:
             robot = RobotDefaults()
+        default("update_every", robot.dqn_update_every if dqn else 1)
         default("grad_clip", robot.gru_grad_clip if info.encoder.startswith("gru") else 0.0)
         plain_twin = self.device == TWIN and self.steps >= PLANNER_MIN_STEPS
-        default("seed_replay", robot.seed_replay if plain_twin else NO_SEED)
+        seeded = plain_twin and info.family in robot.seed_replay_families
+        default("seed_replay", robot.seed_replay if seeded else NO_SEED)
         default("observation_norm", robot.observation_norm)
         default("feature_init", robot.feature_init)
         precision = self.matmul_precision
@@ -513,9 +536,52 @@ class TrainConfig:
             raise ValueError(f"config has unknown fields: {', '.join(unknown)}")
         if "hidden" in data:
             data["hidden"] = tuple(data["hidden"])
+        if data.get("discrete_steps") is not None:
+            data["discrete_steps"] = tuple(data["discrete_steps"])
+        elif "discrete_steps" not in data and _is_discrete(data.get("algo", cls.algo)):
+            data["discrete_steps"] = ()  # a discrete run recorded before its table was
         # runs recorded before the field existed were initialised as PyTorch does
         data.setdefault("feature_init", "fan-in")
         # before robots had a default seeding, a recorded null meant an empty replay
         if data.get("seed_replay") is None:
             data["seed_replay"] = NO_SEED
         return cls(**data)
+
+
+def _is_discrete(algo: str) -> bool:
+    """Whether ``algo`` is a known algorithm that acts through a discrete action table."""
+    try:
+        return get_algo(algo).discrete
+    except ValueError:  # an unknown name: ``resolved()`` reports it
+        return False
+
+
+def check_discrete_steps(config: TrainConfig, source: str) -> None:
+    """ValueError unless ``config`` (a discrete run's, read from ``source``) was trained on
+    the action table its robot has in this robotkit: the Q-network's outputs are indices
+    into that table, so another table would drive the robot with other commands than the
+    ones it learned. Continuous algorithms pass."""
+    if not _is_discrete(config.algo):
+        return
+    if not config.discrete_steps and config.task.is_gym:
+        return  # a Gymnasium env's own action indices, which never changed
+    table = get_robot(config.robot).discrete_steps
+    if config.discrete_steps == table:
+        return
+    current = format_steps(table)
+    if not config.discrete_steps:
+        raise ValueError(
+            f"{source} does not record the discrete action table it was trained on (made "
+            f"before robotkit recorded it; until protocol 3 the {config.robot} stepped its "
+            f"command by +-0.2 / +-0.05, now {current}); train it again"
+        )
+    raise ValueError(
+        f"{source} was trained on the discrete steps {format_steps(config.discrete_steps)}, "
+        f"this robotkit's {config.robot} steps its command by {current}: its actions would "
+        "mean other commands; train it again"
+    )
+
+
+def format_steps(steps: tuple[float, ...]) -> str:
+    """A discrete action table as ``-0.5 -0.1 0 0.1 0.5``."""
+    return " ".join(f"{step:g}" for step in steps)

@@ -36,7 +36,7 @@ from robotkit.train.callbacks import (
     Evaluation,
     overrides_on_step,
 )
-from robotkit.train.config import TrainConfig
+from robotkit.train.config import TrainConfig, check_discrete_steps
 from robotkit.train.episodes import (
     EVAL_SEED_OFFSET,
     evaluate,
@@ -228,6 +228,7 @@ class Trainer:
         self._handlers: tuple[Callback, ...] = ()
         """The trainer's own handlers (``robotkit.train.handlers``), set up per session."""
         c = self.config
+        check_discrete_steps(c, str(self.run.path))  # a resumed run made with another table
         checkpoint = self.run.intact_checkpoint() if resume else None
         if resume and checkpoint is None:
             log.warning("%s has no checkpoint yet: starting it from step 0", self.run.path)

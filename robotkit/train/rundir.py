@@ -54,7 +54,7 @@ from robotkit.agents.policy import TorchPolicy, build_policy
 from robotkit.agents.registry import get_algo
 from robotkit.atomic import atomic_write_text, read_json
 from robotkit.errors import first_line
-from robotkit.train.config import TrainConfig
+from robotkit.train.config import TrainConfig, check_discrete_steps
 
 RUN_FORMAT_VERSION = 1
 """Version of the run directory layout."""
@@ -341,7 +341,9 @@ class RunDir:
         return policy_state, agent_state, state
 
     def build_policy(self) -> TorchPolicy:
-        """The run's policy with fresh actor weights and the run's own encoder."""
+        """The run's policy with fresh actor weights and the run's own encoder; ValueError
+        for a discrete run trained on another action table than its robot's now."""
+        check_discrete_steps(self.config, str(self.path))
         info = get_algo(self.config.algo)
         encoder = self.load_encoder() if info.encoder.startswith("gru") else None
         return build_policy(self.config, encoder=encoder, run_name=self.name)
