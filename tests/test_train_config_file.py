@@ -95,3 +95,32 @@ def test_config_is_refused_on_resume(tmp_path: Path) -> None:
     )
     assert result.exit_code == 1
     assert "--config sets up a new run; --resume goes on with the run's own" in result.output
+
+
+def test_td3_s_target_settings_are_flags() -> None:
+    config = dry_run(
+        "--algo", "r-td3", "--tau", "0.01", "--policy-noise", "0.05", "--noise-clip", "0.1",
+        "--policy-delay", "3",
+    )  # fmt: skip
+    assert (config["tau"], config["policy_noise"], config["noise_clip"]) == (0.01, 0.05, 0.1)
+    assert config["policy_delay"] == 3
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algo", "sac", "--policy-noise", "0.1"], "sac does not use --policy-noise"),
+        (["--algo", "dqn", "--exploration-std", "0.3"], "dqn does not use --exploration-std"),
+        (["--algo", "ddpg", "--policy-delay", "3"], "ddpg does not use --policy-delay"),
+        (["--algo", "r-dqn", "--tau", "0.1"], "r-dqn does not use --tau"),
+    ],
+)
+def test_an_option_the_algorithm_ignores_is_refused(
+    tmp_path: Path, args: list[str], message: str
+) -> None:
+    run = tmp_path / "run"
+    result = CliRunner().invoke(main, ["train", "pendulum", *args, "--run-dir", str(run)])
+    assert result.exit_code == 1
+    assert message in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1, result.output
+    assert not run.exists()

@@ -265,6 +265,30 @@ def _session_callbacks(
     help="Env steps each replayed target sums before it bootstraps (n-step returns) [1].",
 )
 @click.option(
+    "--tau",
+    type=click.FloatRange(min=0, max=1, min_open=True),
+    default=None,
+    help="Polyak factor of the target networks (continuous algorithms) [0.005].",
+)
+@click.option(
+    "--policy-noise",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="TD3 family: std of the target policy smoothing noise, in action units [0.2].",
+)
+@click.option(
+    "--noise-clip",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="TD3 family: clip of the target smoothing noise [0.5].",
+)
+@click.option(
+    "--policy-delay",
+    type=click.IntRange(min=1),
+    default=None,
+    help="TD3 family: critic updates per actor and target update [2].",
+)
+@click.option(
     "--exploration-noise",
     "exploration",
     type=click.Choice(["gaussian", "pink", "ou"]),

@@ -36,7 +36,7 @@ import numpy as np
 
 from robotkit.agents.exploration import EXPLORATION_NOISES
 from robotkit.agents.networks import FEATURE_INITS
-from robotkit.agents.registry import get_algo
+from robotkit.agents.registry import ALGORITHMS, get_algo
 from robotkit.realtime import check_priority
 from robotkit.robots import get_robot
 from robotkit.targets import TWIN, Task, is_twin, parse_task
@@ -175,6 +175,18 @@ POSITIVE_FIELDS = (
     "updates_per_step",
 )
 """Count fields that must be at least 1 (None: resolved later)."""
+
+FAMILY_FIELDS = {
+    "exploration": ("--exploration-noise", ("td3", "ddpg")),
+    "exploration_noise": ("--exploration-std", ("td3", "ddpg")),
+    "policy_noise": ("--policy-noise", ("td3",)),
+    "noise_clip": ("--noise-clip", ("td3",)),
+    "policy_delay": ("--policy-delay", ("td3",)),
+    "tau": ("--tau", ("td3", "ddpg", "sac")),
+}
+"""Fields only some update rules read: each one's flag and the families that read it. Set
+to anything but its default on another algorithm, one is refused rather than ignored (as
+a recorded setting that did nothing)."""
 
 
 def warn_emulated_bfloat16() -> None:
@@ -433,6 +445,18 @@ class TrainConfig:
         config.validate()
         return config
 
+    def _check_family_fields(self) -> None:
+        """ValueError for an option set on an algorithm whose update rule does not read it
+        (``--policy-noise`` on SAC would otherwise be recorded and ignored)."""
+        family = get_algo(self.algo).family
+        for name, (flag, families) in FAMILY_FIELDS.items():
+            default = TrainConfig.__dataclass_fields__[name].default
+            if family not in families and getattr(self, name) != default:
+                users = [algo for algo, info in ALGORITHMS.items() if info.family in families]
+                raise ValueError(
+                    f"{self.algo} does not use {flag} (only {', '.join(users)} do): leave it out"
+                )
+
     def validate(self) -> None:
         """Raise a one-line ValueError for a value no run can use."""
         get_algo(self.algo)
@@ -444,6 +468,7 @@ class TrainConfig:
             raise ValueError(f"warmup-steps must be >= 0, got {self.warmup_steps}")
         self._check_inputs()
         self._check_fast_path()
+        self._check_family_fields()
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")
         if self.grad_clip is not None and self.grad_clip < 0:
