@@ -60,10 +60,10 @@ def test_a_run_that_ends_inside_its_warm_up_warns_at_start(tmp_path: Path) -> No
 def test_grad_clip_help_states_the_resolved_defaults() -> None:
     option = next(p for p in train_command.params if p.name == "grad_clip")
     assert option.help is not None
-    assert "r-td3, ra-td3, r-dqn: 0.1, except pendulum r-td3/ra-td3: none" in option.help
+    assert "r-td3, ra-td3, r-dqn: 0.1, except on the pendulum: none" in option.help
     clipped = {"r-td3", "ra-td3", "r-dqn"}
     for robot in ("pendulum", "quadruped"):
         for algo in ALGORITHMS:
-            expected = algo in clipped and not (robot == "pendulum" and algo != "r-dqn")
+            expected = algo in clipped and robot != "pendulum"
             clip = TrainConfig(robot=robot, algo=algo).resolved().grad_clip
             assert clip == (0.1 if expected else 0.0), (robot, algo)

@@ -143,7 +143,7 @@ def _session_callbacks(
     "--update-every",
     type=click.IntRange(min=1),
     default=None,
-    help="One gradient update every this many env steps [1; DQN 10].",
+    help="One gradient update every this many env steps [1; DQN 10, on the pendulum 1].",
 )
 @click.option(
     "--updates-per-step",
@@ -160,14 +160,14 @@ def _session_callbacks(
     type=click.Choice(["fan-in", "per-group"]),
     default=None,
     help="First layers: PyTorch's init over all inputs, or history and current inputs "
-    "each at their own fan-in [fan-in].",
+    "each at their own fan-in [fan-in; the pendulum's TD3 and DQN families: per-group].",
 )
 @click.option(
     "--grad-clip",
     default=None,
     callback=grad_clip,
-    help="Max gradient norm or 'none' [r-td3, ra-td3, r-dqn: 0.1, except pendulum "
-    "r-td3/ra-td3: none (docs/training.md); others none].",
+    help="Max gradient norm or 'none' [r-td3, ra-td3, r-dqn: 0.1, except on the pendulum: "
+    "none (docs/training.md); others none].",
 )
 @click.option(
     "--buffer-size", type=click.IntRange(min=2), default=None, help="Replay capacity [1000000]."
@@ -179,7 +179,8 @@ def _session_callbacks(
     "--observation-norm",
     type=click.Choice(["bounds", "typical", "none"]),
     default=None,
-    help="[bounds]",
+    help="Observations scaled by each field's bounds or its typical range [bounds; the "
+    "pendulum's TD3 and DQN families: typical].",
 )
 @click.option("--encoder-hidden", type=click.IntRange(min=1), default=None, help="GRU width [128].")
 @click.option("--encoder-layers", type=click.IntRange(min=1), default=None, help="GRU layers [3].")
