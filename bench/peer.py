@@ -11,6 +11,12 @@ with the kit's defaults; ``sb3-td3`` is SB3's ``TD3("MlpPolicy")`` set as the ki
 γ 0.99, one update per step, policy delay 2, target noise 0.2 clipped at 0.5,
 ``NormalActionNoise`` σ 0.1, one torch thread, on the same observations the kit's policy
 sees: each field scaled by the kit's ``typical`` normalisation (``observation_normalisation``).
+``sb3-crossq`` is sb3-contrib's ``CrossQ("MlpPolicy")`` (Bhatt et al., ICLR 2024: batch
+renormalisation in the critics, no target networks) at sb3-contrib's own defaults (lr 1e-3,
+Adam β1 0.5, batch 256, 100-step warm-up, policy delay 3, SAC's entropy tuning, a 256-256
+actor) except the critics, 256-256 as the kit's (sb3-contrib's 1024-1024 is about 10x the
+compute on one core; the authors report that 256-256 already works), on the same
+observations: an anchor for what a newer sample-efficient learner does on the same task.
 
 Evaluation is the kit's for both (``robotkit.train.loop``): every ``--eval-interval`` steps,
 10 deterministic episodes on a second env, its first reset seeded ``seed + 100``, the
@@ -42,7 +48,8 @@ from robotkit.train.loop import EVAL_SEED_OFFSET
 from robotkit.train.report import read_curve
 
 KIT_LEARNERS = ("td3", "r-td3")
-LEARNERS = (*KIT_LEARNERS, "sb3-td3")
+SB3_LEARNERS = ("sb3-td3", "sb3-crossq")
+LEARNERS = (*KIT_LEARNERS, *SB3_LEARNERS)
 THRESHOLD = -500.0
 """An evaluation above this has swung the pendulum up in most of its episodes."""
 
@@ -56,13 +63,47 @@ class Run(NamedTuple):
 # -- SB3's side (a process of its own) -------------------------------------------------------
 
 
-def sb3_train(seed: int, steps: int, device: str, eval_interval: int, folder: Path) -> None:
-    """SB3's TD3 set as the kit's, evaluated as the kit evaluates; writes summary.json."""
+def sb3_model(learner: str, env: Any, seed: int) -> Any:
+    """SB3's TD3 set as the kit's, or sb3-contrib's CrossQ at its defaults (module doc)."""
+    if learner == "sb3-crossq":
+        from sb3_contrib import CrossQ
+
+        critics = {"pi": [256, 256], "qf": [256, 256]}
+        return CrossQ(
+            "MlpPolicy", env, policy_kwargs={"net_arch": critics}, device="cpu", seed=seed
+        )
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    return TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=3e-4,
+        buffer_size=1_000_000,
+        learning_starts=25_000,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        policy_delay=2,
+        target_policy_noise=0.2,
+        target_noise_clip=0.5,
+        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+        policy_kwargs={"net_arch": [256, 256]},
+        device="cpu",
+        seed=seed,
+    )
+
+
+def sb3_train(
+    learner: str, seed: int, steps: int, device: str, eval_interval: int, folder: Path
+) -> None:
+    """An SB3 learner (:func:`sb3_model`), evaluated as the kit evaluates; writes
+    summary.json."""
     import gymnasium as gym
     import torch
-    from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
 
     from robotkit.agents.policy import observation_normalisation
     from robotkit.robots import get_robot
@@ -90,7 +131,7 @@ def sb3_train(seed: int, steps: int, device: str, eval_interval: int, folder: Pa
                 mean_return, std_return = float(np.mean(returns)), float(np.std(returns))
                 evaluations.append((self.num_timesteps, mean_return, std_return))
                 print(
-                    f"  sb3-td3 seed {seed}: step {self.num_timesteps:,} eval {mean_return:,.1f}",
+                    f"  {learner} seed {seed}: step {self.num_timesteps:,} eval {mean_return:,.1f}",
                     file=sys.stderr,
                     flush=True,
                 )
@@ -106,28 +147,10 @@ def sb3_train(seed: int, steps: int, device: str, eval_interval: int, folder: Pa
             done = terminated or truncated
         return total
 
-    model = TD3(
-        "MlpPolicy",
-        scaled_env(),
-        learning_rate=3e-4,
-        buffer_size=1_000_000,
-        learning_starts=25_000,
-        batch_size=256,
-        tau=0.005,
-        gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
-        policy_delay=2,
-        target_policy_noise=0.2,
-        target_noise_clip=0.5,
-        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
-        policy_kwargs={"net_arch": [256, 256]},
-        device="cpu",
-        seed=seed,
-    )
+    model = sb3_model(learner, scaled_env(), seed)
     started = time.perf_counter()
     model.learn(total_timesteps=steps, callback=KitEvaluation())
-    write_summary(folder, "sb3-td3", seed, evaluations, time.perf_counter() - started)
+    write_summary(folder, learner, seed, evaluations, time.perf_counter() - started)
 
 
 # -- the kit's side ----------------------------------------------------------------------------
@@ -154,8 +177,8 @@ def train_one(run: Run, args: argparse.Namespace) -> str:
     shutil.rmtree(run.folder, ignore_errors=True)
     run.folder.mkdir(parents=True)
     started = time.perf_counter()
-    if run.learner == "sb3-td3":
-        command = [sys.executable, __file__, "--sb3-worker", "--seeds", str(run.seed)]
+    if run.learner in SB3_LEARNERS:
+        command = [sys.executable, __file__, "--sb3-worker", run.learner, "--seeds", str(run.seed)]
         command += ["--steps", str(args.steps), "--device", args.device, "--out", str(run.folder)]
         command += ["--eval-interval", str(args.eval_interval)]
     else:
@@ -164,7 +187,7 @@ def train_one(run: Run, args: argparse.Namespace) -> str:
     done = subprocess.run(command, stdout=subprocess.PIPE, text=True, check=False)
     if done.returncode != 0:
         return f"  {run.learner} seed {run.seed} FAILED (exit {done.returncode}; its errors above)"
-    if run.learner != "sb3-td3":
+    if run.learner not in SB3_LEARNERS:
         curve = read_curve(run.folder / "run")
         rows = [
             (step, mean, math.nan)
@@ -214,11 +237,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("runs/peer"))
     parser.add_argument("--summary-only", action="store_true")
-    parser.add_argument("--sb3-worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--sb3-worker", choices=SB3_LEARNERS, help=argparse.SUPPRESS)
     args = parser.parse_args(arguments)
     args.kit_options = kit_options
     if args.sb3_worker:
-        sb3_train(args.seeds[0], args.steps, args.device, args.eval_interval, args.out)
+        learner = args.sb3_worker
+        sb3_train(learner, args.seeds[0], args.steps, args.device, args.eval_interval, args.out)
         return
     # Seed by seed, so that a table cut short still pairs each learner's seeds.
     runs = [
