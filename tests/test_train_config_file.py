@@ -3,6 +3,7 @@ with the command line winning; a bad file is one line naming it."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -124,3 +125,16 @@ def test_an_option_the_algorithm_ignores_is_refused(
     assert message in result.output, result.output
     assert len(result.output.strip().splitlines()) == 1, result.output
     assert not run.exists()
+
+
+def test_a_recorded_run_with_an_ignored_option_still_resumes() -> None:
+    """Runs recorded before the refusal keep loading: only a new run is checked."""
+    from robotkit.train.config import TrainConfig
+
+    recorded = dataclasses.replace(
+        TrainConfig(robot="pendulum", algo="sac").resolved(), exploration_noise=0.3
+    )
+    stored = TrainConfig.from_json(recorded.to_json())
+    assert stored.resumed_with(stored).exploration_noise == 0.3
+    with pytest.raises(ValueError, match="sac does not use --exploration-std"):
+        TrainConfig(robot="pendulum", algo="sac", exploration_noise=0.3).resolved()

@@ -443,6 +443,7 @@ class TrainConfig:
             )
             config = dataclasses.replace(config, compile_update=compiled)
         config.validate()
+        config._check_family_fields()  # a new run's; a recorded one resumes as it was made
         return config
 
     def _check_family_fields(self) -> None:
@@ -468,7 +469,6 @@ class TrainConfig:
             raise ValueError(f"warmup-steps must be >= 0, got {self.warmup_steps}")
         self._check_inputs()
         self._check_fast_path()
-        self._check_family_fields()
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError("gamma and tau must lie in (0, 1]")
         if self.grad_clip is not None and self.grad_clip < 0:
