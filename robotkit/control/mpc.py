@@ -144,7 +144,7 @@ class TwinModel:
     servo_deadband_rad: float = 0.0
     """The servo ignores a new set point this close to the one it holds
     (``TwinRealism.servo_deadband_rad``: ``twin://hardware``'s 0.5°, a 5 µs pulse)."""
-    command_deltas: tuple[float, ...] = tuple(a.command_delta for a in PENDULUM.discrete_actions)
+    command_deltas: tuple[float, ...] = PENDULUM.discrete_steps
     """The discrete actions' command steps, as the twin's MCU executes them."""
 
     @classmethod

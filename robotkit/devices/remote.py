@@ -279,7 +279,7 @@ class RemoteDevice:
         """Send the spec's discrete action table (ACTION_TABLE), so the board executes the
         command steps the policy was trained with. A board older than protocol version 3
         does not answer (it drops the packet), and would execute its own steps."""
-        deltas = tuple(action.command_delta for action in self.spec.discrete_actions)
+        deltas = self.spec.discrete_steps
         try:
             ack, _ = self.command(ActionTable(deltas))
         except DeviceTimeout as timeout:

@@ -49,18 +49,14 @@ class PendulumMcuConfig:
     """The servo halts while |ω| is at or above this."""
     watchdog_timeout_us: int = 500_000
     """No action for this long: the servo holds and the WATCHDOG flag is raised."""
-    command_deltas: tuple[float, ...] = field(default_factory=lambda: kit_command_deltas())
-    """The discrete action table: each action's command step (the host's ACTION_TABLE)."""
+    command_deltas: tuple[float, ...] = field(default_factory=lambda: PENDULUM.discrete_steps)
+    """The discrete action table: each action's command step (the host's ACTION_TABLE; a
+    board boots with the kit's, ``PENDULUM.discrete_steps``)."""
 
     def __post_init__(self) -> None:
         check_command_deltas(self.command_deltas)
         steps = tuple(float(delta) for delta in self.command_deltas)  # a list from JSON too
         object.__setattr__(self, "command_deltas", steps)
-
-
-def kit_command_deltas() -> tuple[float, ...]:
-    """The command steps of ``PENDULUM.discrete_actions``: what a board boots with."""
-    return tuple(action.command_delta for action in PENDULUM.discrete_actions)
 
 
 def check_command_deltas(deltas: tuple[float, ...]) -> None:

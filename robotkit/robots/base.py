@@ -134,3 +134,8 @@ class RobotSpec:
                 f"| {index} | `{f.name}` | {f.unit} | [{f.low:g}, {f.high:g}] | {f.description} |"
             )
         return "\n".join(rows)
+
+
+def format_steps(steps: tuple[float, ...]) -> str:
+    """A discrete action table as ``-0.5 -0.1 0 0.1 0.5``, for messages."""
+    return " ".join(f"{step:g}" for step in steps)

@@ -267,10 +267,12 @@ class OnnxPolicy:
         """:class:`RobotMismatchError` unless the policy's action indices mean the commands
         of the robot's discrete table now (a Q-network trained on other steps would be
         driven with these, silently)."""
+        from robotkit.robots.base import format_steps
+
         steps = self.info.discrete_steps
         if steps is not None and np.allclose(steps, table, rtol=0.0, atol=1e-6):
             return
-        current = " ".join(f"{step:g}" for step in table)
+        current = format_steps(table)
         if steps is None:
             raise RobotMismatchError(
                 f"{self.path.name} is a discrete policy that does not record its action table "
@@ -279,7 +281,7 @@ class OnnxPolicy:
             )
         raise RobotMismatchError(
             f"{self.path.name} was trained on the discrete steps "
-            f"{' '.join(f'{step:g}' for step in steps)}, the {self.info.robot} of this "
+            f"{format_steps(steps)}, the {self.info.robot} of this "
             f"robotkit steps by {current}: train it again"
         )
 

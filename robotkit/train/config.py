@@ -39,6 +39,7 @@ from robotkit.agents.networks import FEATURE_INITS
 from robotkit.agents.registry import ALGORITHMS, get_algo
 from robotkit.realtime import check_priority
 from robotkit.robots import get_robot
+from robotkit.robots.base import format_steps
 from robotkit.targets import TWIN, Task, is_twin, parse_task
 from robotkit.train.cpu import compiler_available, cpu_info
 from robotkit.train.planner_seed import PLANNER, check_planner_seed, planner_episodes
@@ -605,8 +606,3 @@ def check_discrete_steps(config: TrainConfig, source: str) -> None:
         f"this robotkit's {config.robot} steps its command by {current}: its actions would "
         "mean other commands; train it again"
     )
-
-
-def format_steps(steps: tuple[float, ...]) -> str:
-    """A discrete action table as ``-0.5 -0.1 0 0.1 0.5``."""
-    return " ".join(f"{step:g}" for step in steps)

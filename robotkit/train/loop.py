@@ -132,7 +132,7 @@ class Collector:
         self.stepper = policy.encoder.numpy_stepper()
         self.obs_mean, self.obs_std = policy.obs_mean.numpy(), policy.obs_std.numpy()
         self.discrete = trainer.info.discrete
-        self.command_deltas = np.array([a.command_delta for a in trainer.robot.discrete_actions])
+        self.command_deltas = np.array(trainer.robot.discrete_steps)
         self.to_env = trainer._env_action_map()
         learner = trainer.learner
         self.replay_lock: Any = (
