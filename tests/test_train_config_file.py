@@ -32,7 +32,7 @@ buffer-size = 2000
 def dry_run(*args: str) -> dict[str, object]:
     result = CliRunner().invoke(main, ["train", "pendulum", *args, "--dry-run"])
     assert result.exit_code == 0, result.output
-    config: dict[str, object] = json.loads(result.output)
+    config: dict[str, object] = json.loads(result.stdout)
     return config
 
 
@@ -96,6 +96,30 @@ def test_config_is_refused_on_resume(tmp_path: Path) -> None:
     )
     assert result.exit_code == 1
     assert "--config sets up a new run; --resume goes on with the run's own" in result.output
+
+
+def test_dry_run_names_the_evidence_for_the_robot_s_own_defaults() -> None:
+    result = CliRunner().invoke(main, ["train", "pendulum", "--algo", "r-td3", "--dry-run"])
+    assert result.exit_code == 0, result.output
+    notes = result.stderr.splitlines()
+    assert json.loads(result.stdout)["seed_replay"] == "planner"  # stdout stays JSON
+    assert any(n.startswith("default for pendulum: seed_replay planner: issue #26") for n in notes)
+    assert any(
+        "observation_norm typical, feature_init per-group, grad_clip 0.0: " in n for n in notes
+    )
+    given = CliRunner().invoke(
+        main,
+        ["train", "pendulum", "--seed-replay", "none", "--observation-norm", "bounds", "--dry-run"],
+    )
+    assert "seed_replay" not in given.stderr and "observation_norm" not in given.stderr
+    assert "feature_init per-group" in given.stderr  # still the robot's own
+
+
+def test_a_gym_task_dry_run_names_no_pendulum_evidence() -> None:
+    result = CliRunner().invoke(main, ["train", "gym:Pendulum-v1", "--algo", "sac", "--dry-run"])
+    assert result.exit_code == 0, result.output
+    assert "default for gym:Pendulum-v1: observation_norm none: Fujimoto's TD3" in result.stderr
+    assert "pendulum twin" not in result.stderr
 
 
 def test_td3_s_target_settings_are_flags() -> None:

@@ -362,6 +362,8 @@ def train(
         if dry_run:
             if not quiet:
                 click.echo(plan.config.to_json(), nl=False)
+                for note in plan.config.default_notes():
+                    click.echo(f"default for {plan.config.robot}: {note}", err=True)
             return
         callbacks = _session_callbacks(
             plan.config, plan.run_dir, stop_when_solved, tensorboard, eval_video

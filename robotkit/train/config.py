@@ -72,6 +72,10 @@ to runs of at least this many steps: a tenth or less of the run's transitions, a
 planning for short or test runs."""
 
 
+Setting = tuple[object, object, object]
+"""A setting's value in a config, its robot's default and the general default."""
+
+
 @dataclass(frozen=True)
 class RobotDefaults:
     """Defaults that depend on the robot, each with the evidence behind it."""
@@ -419,11 +423,7 @@ class TrainConfig:
             default("discrete_steps", get_robot(self.robot).discrete_steps)
         elif self.discrete_steps is not None:
             raise ValueError(f"{self.algo} acts continuously: it takes no discrete_steps")
-        robot = ROBOT_DEFAULTS.get(self.robot, RobotDefaults())
-        if self.task.is_gym:
-            robot = GYM_TASK_DEFAULTS
-        if info.family not in robot.families:
-            robot = RobotDefaults()
+        robot = self.robot_defaults()
         default("update_every", robot.dqn_update_every if dqn else 1)
         default("grad_clip", robot.gru_grad_clip if info.encoder.startswith("gru") else 0.0)
         plain_twin = self.device == TWIN and self.steps >= PLANNER_MIN_STEPS
@@ -446,6 +446,44 @@ class TrainConfig:
         config.validate()
         config._check_family_fields()  # a new run's; a recorded one resumes as it was made
         return config
+
+    def robot_defaults(self) -> RobotDefaults:
+        """The defaults this run's robot (or Gymnasium task) and update rule take."""
+        robot = GYM_TASK_DEFAULTS if self.task.is_gym else ROBOT_DEFAULTS.get(self.robot)
+        if robot is None or get_algo(self.algo).family not in robot.families:
+            return RobotDefaults()
+        return robot
+
+    def default_notes(self) -> list[str]:
+        """For a resolved config, one line for each group of its settings that holds its
+        robot's own default rather than the general one, with the evidence for it
+        (``robotkit train --dry-run`` prints them)."""
+        robot, general = self.robot_defaults(), RobotDefaults()
+        info = get_algo(self.algo)
+        shaping: dict[str, Setting] = {
+            "observation_norm": (
+                self.observation_norm,
+                robot.observation_norm,
+                general.observation_norm,
+            ),
+            "feature_init": (self.feature_init, robot.feature_init, general.feature_init),
+        }
+        if info.encoder.startswith("gru"):
+            shaping["grad_clip"] = (self.grad_clip, robot.gru_grad_clip, general.gru_grad_clip)
+        seeding: dict[str, Setting] = {
+            "seed_replay": (self.seed_replay, robot.seed_replay, general.seed_replay)
+        }
+        notes = [_note(shaping, robot.source), _note(seeding, robot.seed_replay_source)]
+        if info.family == "dqn":
+            updates: dict[str, Setting] = {
+                "update_every": (
+                    self.update_every,
+                    robot.dqn_update_every,
+                    general.dqn_update_every,
+                )
+            }
+            notes.append(_note(updates, robot.dqn_source))
+        return [note for note in notes if note]
 
     def _check_family_fields(self) -> None:
         """ValueError for an option set on an algorithm whose update rule does not read it
@@ -572,6 +610,17 @@ class TrainConfig:
         if data.get("seed_replay") is None:
             data["seed_replay"] = NO_SEED
         return cls(**data)
+
+
+def _note(settings: dict[str, Setting], source: str) -> str:
+    """``name value, ...: source`` for the settings whose (value, robot's default,
+    general default) show the robot's own default in use; "" when none does."""
+    own = [
+        f"{name} {value}"
+        for name, (value, robot, general) in settings.items()
+        if value == robot and robot != general
+    ]
+    return f"{', '.join(own)}: {source}" if own else ""
 
 
 def _is_discrete(algo: str) -> bool:
