@@ -82,6 +82,33 @@ def test_the_clairvoyant_plan_predicts_the_hardware_preset_exactly() -> None:
     env.close()
 
 
+def test_the_clairvoyant_plan_predicts_the_randomized_twin_exactly() -> None:
+    """On ``twin://randomized`` the episode's drawn dowel length and tip mass are in the
+    copy the planner steps (the twin's geometry copies with it) and in the model it plans on."""
+    env = gym.make("robotkit/Pendulum-v0", device="twin://randomized")
+    twin = env.unwrapped.device  # type: ignore[attr-defined]
+    planning_model = TwinModel.from_twin(twin)
+    observation, _ = env.reset(seed=100)
+    default_mass = planning_model.model.body("pendulum").mass[0]
+    drawn_mass = twin.plant.model.body("pendulum").mass[0]
+    assert drawn_mass != pytest.approx(default_mass, rel=1e-3)  # this episode drew another body
+    design = MpcDesign(horizon_periods=8, planner_timestep_s=0.005)
+    controller = MpcController(planning_model, design, clairvoyant_twin=twin)
+    controller.reset()
+    start = controller._start(observation, 0.0, 0.0)
+    planner = controller.planner
+    assert planner.model.body("pendulum").mass[0] == pytest.approx(drawn_mass, rel=1e-12)
+    plan = np.random.default_rng(2).uniform(-0.9, 0.9, (1, 8))
+    rolled = planner.roll(plan, start)
+    pendulum = twin.plant.joint_qpos_address("pendulum")
+    for period in range(8):
+        twin.step(plan[0, period : period + 1])
+        predicted = rolled.states[0, (period + 1) * planner.substeps - 1]
+        assert predicted[1 + pendulum] == pytest.approx(twin.plant.data.qpos[pendulum], abs=1e-9)
+    assert twin.plant.model.body("pendulum").mass[0] == drawn_mass  # the copy left it alone
+    env.close()
+
+
 def test_discrete_plans_move_the_command_as_the_mcu_does() -> None:
     planner = MpcPlanner(MpcDesign(horizon_periods=12), TwinModel.from_twin(twin_of()), True)
     plan = np.array([[4, 3, 3, 2, 1, 0, 0, 3, 3, 2, 2, 2]], dtype=float)  # inside the limits

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -165,6 +167,15 @@ class PendulumGeometry:
         self._dowel_mass = float(self._dowel.mass)
         self._tip_mass = float(self._tip.mass)
         self._scratch: mujoco.MjData | None = None
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> PendulumGeometry:
+        """A copy that shares the spec: MuJoCo cannot copy an ``MjSpec``, and every
+        :meth:`apply` writes all four fields it reads before it compiles, so no copy sees
+        another's geometry. (The clairvoyant planner copies the twin, geometry and all.)"""
+        clone = copy.copy(self)
+        clone._scratch = None
+        memo[id(self)] = clone
+        return clone
 
     def apply(self, model: mujoco.MjModel, length: float, tip_mass: float) -> None:
         self._dowel.fromto = self._fromto * length  # the dowel starts at the joint
