@@ -98,6 +98,10 @@ def test_the_clairvoyant_plan_predicts_the_randomized_twin_exactly() -> None:
     start = controller._start(observation, 0.0, 0.0)
     planner = controller.planner
     assert planner.model.body("pendulum").mass[0] == pytest.approx(drawn_mass, rel=1e-12)
+    # the LQR that takes the catch is designed on the drawn pendulum, not the default one
+    default_gain = MpcController(planning_model, design).balancer.gain
+    assert controller.balancer is planner.balancer
+    assert not np.allclose(controller.balancer.gain, default_gain, rtol=1e-3)
     plan = np.random.default_rng(2).uniform(-0.9, 0.9, (1, 8))
     rolled = planner.roll(plan, start)
     pendulum = twin.plant.joint_qpos_address("pendulum")

@@ -216,6 +216,9 @@ class MpcPlanner:
         self.alpha = twin.filter_alpha
         self.deadband = twin.servo_deadband_rad
         self.deltas = np.array(twin.command_deltas)
+        self._balance_design = SwingUpDesign(
+            latency_s=twin.latency_s, filter_alpha=twin.filter_alpha
+        )
         self.use_model(twin.model)
         self.substeps = max(1, round(PENDULUM.control_period_s / design.planner_timestep_s))
         self.mean_late = min(self.substeps, round(twin.latency_s / design.planner_timestep_s))
@@ -225,10 +228,6 @@ class MpcPlanner:
         self._velocity = 1 + self.model.nq
         self._knots = _knot_weights(design.horizon_periods, design.knot_periods)
         self._rng = np.random.default_rng(design.seed)
-        balance = SwingUpDesign(latency_s=twin.latency_s, filter_alpha=twin.filter_alpha)
-        self.balancer = Balancer(balance, twin.model)
-        """The LQR that balances once the plan is caught (designed on the twin's own model)."""
-        self._catch = catch_value_matrix(self.balancer)
         self._proposals = (
             _bang_bang(design) if not discrete else np.empty((0, design.horizon_periods))
         )
@@ -241,11 +240,15 @@ class MpcPlanner:
     def use_model(self, model: mujoco.MjModel) -> None:
         """Plan on a copy of ``model`` from now on, at the planner's own physics step: a
         clairvoyant planner takes the twin's model of each episode (its supply's sag and
-        any randomised draws)."""
+        any randomised draws). The LQR that balances once a plan is caught is designed on
+        it too: a gain made for another pendulum or servo may drop its catches."""
         self.model = copy.deepcopy(model)
         self.model.opt.timestep = self.design.planner_timestep_s
         self.data = mujoco.MjData(self.model)
         self._omega_n2, _ = _pendulum_figures(self.model)
+        self.balancer = Balancer(self._balance_design, model)
+        """The LQR that balances once the plan is caught (designed on the model planned on)."""
+        self._catch = catch_value_matrix(self.balancer)
 
     # -- the pieces ---------------------------------------------------------------------
     def _initial_state(self, start: PlanStart) -> np.ndarray:
@@ -588,7 +591,6 @@ class MpcController:
         self.design = design or MpcDesign()
         self.discrete = discrete
         self.planner = MpcPlanner(self.design, twin, discrete)
-        self.balancer = self.planner.balancer
         self.twin = clairvoyant_twin
         self.times = PlanningTimes()
         self.balancing = False
@@ -605,7 +607,13 @@ class MpcController:
         self._previous_set_point = None
         self._episode_model_taken = False
 
+    @property
+    def balancer(self) -> Balancer:
+        """The planner's LQR (a clairvoyant planner's is redesigned for each episode's model)."""
+        return self.planner.balancer
+
     def act(self, observation: np.ndarray) -> Any:
+        self._take_episode_model()
         theta = math.atan2(float(observation[1]), float(observation[0]))
         omega = float(observation[2]) * _TWO_PI
         self._track_raw_command(float(observation[5]))
@@ -641,11 +649,15 @@ class MpcController:
         self.balancer.applied(float(reachable[index]))
         return index
 
+    def _take_episode_model(self) -> None:
+        """A clairvoyant planner plans on the model the twin drew at this episode's reset."""
+        if self.twin is not None and not self._episode_model_taken:
+            self.planner.use_model(self.twin.plant.model)
+            self._episode_model_taken = True
+
     def _start(self, observation: np.ndarray, theta: float, omega: float) -> PlanStart:
         if self.twin is not None:
-            if not self._episode_model_taken:  # the twin drew this episode's model at reset
-                self.planner.use_model(self.twin.plant.model)
-                self._episode_model_taken = True
+            self._take_episode_model()
             return clairvoyant_start(self.twin, self.design.horizon_periods, self.planner)
         velocity = np.array([observation[4], omega], dtype=float)
         if self._correction is not None:
