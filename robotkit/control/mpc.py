@@ -578,7 +578,8 @@ class MpcController:
 
     Use it as a policy: ``reset()`` at each episode's start, then ``act(observation)``
     (an array of one action value, or a discrete action index). ``clairvoyant_twin``: the
-    twin being controlled, whose exact state and future latencies the planner then reads.
+    twin being controlled, whose exact state and future latencies the planner then reads;
+    ``reset()`` then comes after the twin's own reset, whose model it plans on.
     """
 
     def __init__(
@@ -597,7 +598,6 @@ class MpcController:
         self._correction: np.ndarray | None = None
         self._raw_command = 0.0
         self._previous_set_point: float | None = None
-        self._episode_model_taken = False
 
     def reset(self) -> None:
         """Start of an episode: forget the plan and the estimates."""
@@ -605,7 +605,8 @@ class MpcController:
         self.balancing = False
         self._correction = None
         self._previous_set_point = None
-        self._episode_model_taken = False
+        if self.twin is not None:  # the model the twin drew at its reset, LQR and all
+            self.planner.use_model(self.twin.plant.model)
 
     @property
     def balancer(self) -> Balancer:
@@ -613,7 +614,6 @@ class MpcController:
         return self.planner.balancer
 
     def act(self, observation: np.ndarray) -> Any:
-        self._take_episode_model()
         theta = math.atan2(float(observation[1]), float(observation[0]))
         omega = float(observation[2]) * _TWO_PI
         self._track_raw_command(float(observation[5]))
@@ -649,15 +649,8 @@ class MpcController:
         self.balancer.applied(float(reachable[index]))
         return index
 
-    def _take_episode_model(self) -> None:
-        """A clairvoyant planner plans on the model the twin drew at this episode's reset."""
-        if self.twin is not None and not self._episode_model_taken:
-            self.planner.use_model(self.twin.plant.model)
-            self._episode_model_taken = True
-
     def _start(self, observation: np.ndarray, theta: float, omega: float) -> PlanStart:
         if self.twin is not None:
-            self._take_episode_model()
             return clairvoyant_start(self.twin, self.design.horizon_periods, self.planner)
         velocity = np.array([observation[4], omega], dtype=float)
         if self._correction is not None:
